@@ -1,0 +1,53 @@
+# ECL-MAD3PG: the two commands a newcomer runs are `make up` and `make test`.
+SHELL := /bin/bash
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+CONFIG ?= configs/simple_tag/ecl_mad3pg.yaml
+WORKERS ?= 2
+export RERUN_ANALYTICS := 0
+# Any CI variable switches Rerun's CLI/viewer analytics off (see docs/architecture.md).
+export CI ?= 1
+export PYTHONDONTWRITEBYTECODE := 1
+
+.PHONY: install test lint up down status logs viewer bench learning-check clean
+
+install: $(STAMP)
+
+$(STAMP): requirements.lock pyproject.toml
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/pip install --quiet -r requirements.lock
+	$(BIN)/pip install --quiet --no-deps --no-build-isolation -e .
+	touch $(STAMP)
+
+test: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/python -m pytest tests
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+
+up: $(STAMP)
+	$(BIN)/ecl up --config $(CONFIG) --workers $(WORKERS)
+
+down: $(STAMP)
+	$(BIN)/ecl down
+
+status: $(STAMP)
+	$(BIN)/ecl status
+
+logs: $(STAMP)
+	$(BIN)/ecl logs
+
+viewer: $(STAMP)
+	$(BIN)/rerun --bind 127.0.0.1 --port 9876 --serve-web --web-viewer-port 9090
+
+bench: $(STAMP)
+	$(BIN)/python -m bench.run_all
+
+learning-check: $(STAMP)
+	bash bench/learning_check.sh
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache

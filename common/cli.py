@@ -1,0 +1,75 @@
+"""The `ecl` command: one entry point, one subcommand per job.
+
+    ecl train --config FILE [--set dotted.key=value ...] [--run-id ID] [--no-progress]
+    ecl train --resume RUN_DIR [--set train.total_steps=N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from common.config import ConfigError, RunConfig, from_dict, load_config
+
+
+def _train(args: argparse.Namespace) -> int:
+    from common import checkpoint as ckpt
+    from common.config import apply_overrides, to_dict
+    from common.trainer import Trainer, default_run_id
+
+    if args.resume:
+        run_dir = Path(args.resume)
+        import yaml
+
+        data = yaml.safe_load((run_dir / "config.yaml").read_text())
+        cfg = from_dict(RunConfig, apply_overrides(data, args.set))
+        latest = ckpt.latest_checkpoint(run_dir / "checkpoints")
+        if latest is None:
+            print(f"ecl train: no checkpoint under {run_dir / 'checkpoints'}", file=sys.stderr)
+            return 2
+    else:
+        if not args.config:
+            print("ecl train: give --config FILE or --resume RUN_DIR", file=sys.stderr)
+            return 2
+        cfg = load_config(args.config, args.set)
+        if args.run_id:
+            cfg = from_dict(RunConfig, {**to_dict(cfg), "run_id": args.run_id})
+        run_dir = Path(cfg.runs_dir) / default_run_id(cfg)
+        latest = None
+    trainer = Trainer(cfg, run_dir)
+    if latest is not None:
+        trainer.restore(latest)
+        print(f"resumed from {latest} at env step {trainer.counters.env_steps}", file=sys.stderr)
+    print(f"run directory: {run_dir}", file=sys.stderr)
+    summary = trainer.run(progress=not args.no_progress)
+    print(json.dumps({"run_dir": str(run_dir), "final_eval": summary}, indent=1))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="ecl", description="ECL-MAD3PG: train, serve and evaluate.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    train = sub.add_parser("train", help="single-process training (no network)")
+    train.add_argument("--config", help="YAML config, e.g. configs/simple_tag/ecl_mad3pg.yaml")
+    train.add_argument("--resume", help="run directory to continue from its latest checkpoint")
+    train.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                       help="override a config value, e.g. --set algo.gamma=0.9 (repeatable)")
+    train.add_argument("--run-id", default="", help="run directory name under runs_dir")
+    train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    train.set_defaults(func=_train)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ConfigError as exc:
+        print(f"config error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

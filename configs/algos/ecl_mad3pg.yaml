@@ -1,0 +1,15 @@
+# ECL-MAD3PG (paper Sec. 3): twin dueling critics (Eq. 19, Fig. 6b) + cluster-stratified prioritised replay
+# (Sec. 3.2). n_strata and recluster_every are not given by the paper; chosen here (docs/architecture.md).
+algo:
+  name: ecl_mad3pg
+  twin_critics: true
+  dueling: true
+  policy_delay: 2
+replay:
+  kind: clustered
+  alpha: 0.6
+  beta_start: 0.4
+  beta_end: 1.0
+  eps: 1.0e-6
+  n_strata: 8
+  recluster_every: 1000

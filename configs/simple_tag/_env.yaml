@@ -1,0 +1,18 @@
+# mpe2 simple_tag_v3 (3 adversaries, 1 prey, 2 obstacles), discrete actions, 25-step episodes.
+# Hyperparameters: paper Table 4 / Table 16 (actor lr 1e-3, critic lr 1e-4, buffer 3e5, batch 64,
+# noise 0.1, discount 0.85), used for all four algorithms so they differ only in their flags.
+env:
+  name: simple_tag
+  max_cycles: 25
+algo:
+  actor_lr: 1.0e-3
+  critic_lr: 1.0e-4
+  batch_size: 64
+  gamma: 0.85
+replay:
+  capacity: 300000
+explore:
+  kind: epsilon
+  noise: 0.1
+train:
+  total_steps: 200000
