@@ -106,8 +106,8 @@ def make_learner(spec: EnvSpec, cfg: AlgoConfig, seed: int) -> LearnerState:
         actor=actor, critic=critic,
         target_actor=copy.deepcopy(actor).requires_grad_(False),
         target_critic=copy.deepcopy(critic).requires_grad_(False),
-        actor_opt=torch.optim.Adam(actor.parameters(), lr=cfg.actor_lr),
-        critic_opt=torch.optim.Adam(critic.parameters(), lr=cfg.critic_lr),
+        actor_opt=torch.optim.Adam(actor.parameters(), lr=cfg.actor_lr, fused=True),
+        critic_opt=torch.optim.Adam(critic.parameters(), lr=cfg.critic_lr, fused=True),
         generator=generator, spec=spec, cfg=cfg,
     )
 

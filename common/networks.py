@@ -109,10 +109,19 @@ class StackedCritic(nn.Module):
             x = torch.cat([state.unsqueeze(0).expand(n, -1, -1), joint_act], dim=-1)
             return self.q_net(self._tile(x)).view(self.n_critics, n, batch)
         value, adv = self.value_and_advantages(state, joint_act)
-        own = self.own_action(joint_act)  # [n, B, action_dim]
-        own = self._tile(own).view(groups, batch, -1)
-        q = value.squeeze(-1) + self._field_sum(adv * own) - self._field_max_sum(adv)
+        own = self._tile(self.own_action(joint_act))  # [G, B, action_dim]
+        q = value.squeeze(-1) + (adv * own).sum(-1) - self._field_max_sum(adv)
         return q.view(self.n_critics, n, batch)
+
+    def forward_member(self, c: int, i: int, state: torch.Tensor, joint_i: torch.Tensor) -> torch.Tensor:
+        """Critic c of agent i alone (the per-agent-loop baseline): state [B, S], joint_i [B, n*A] -> [B]."""
+        g, a = c * self.spec.n_agents + i, self.spec.action_dim
+        if not self.dueling:
+            return self.q_net.forward_member(g, torch.cat([state, joint_i], -1)).squeeze(-1)
+        h = self.trunk.forward_member(g, state)
+        adv = self.a_head.forward_member(g, torch.cat([h, joint_i * (1.0 - self.own_mask[i])], -1))
+        own = joint_i[:, i * a : (i + 1) * a]
+        return self.v_head.forward_member(g, h).squeeze(-1) + (adv * own).sum(-1) - self._field_max_sum(adv)
 
     def value_and_advantages(self, state: torch.Tensor, joint_act: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """Dueling parts: V [G, B, 1] and A for every own alternative [G, B, action_dim]."""
@@ -128,9 +137,6 @@ class StackedCritic(nn.Module):
         blocks = joint_act.view(n, joint_act.shape[1], n, a)
         idx = torch.arange(n, device=joint_act.device)
         return blocks[idx, :, idx, :]
-
-    def _field_sum(self, x: torch.Tensor) -> torch.Tensor:
-        return x.sum(-1)
 
     def _field_max_sum(self, adv: torch.Tensor) -> torch.Tensor:
         fields = self.spec.action_fields

@@ -195,17 +195,20 @@ class Trainer:
             self.rec = open_recording(self._rrd_path(), self.run_dir.name, self.spec.agents, tuple(self.spec.teams))
         bar = ProgressBar(self.cfg.train.total_steps, self.counters.env_steps, enabled=progress)
         cfg, c = self.cfg.train, self.counters
+        summary: dict = {}
         try:
             while c.env_steps < cfg.total_steps:
                 rewards = self.run_episode()
                 self.log_episode(rewards)
                 bar.update(c.env_steps, c.episodes, self.team_means(np.mean(self.recent, 0)))
                 if c.env_steps - c.last_eval >= cfg.eval_every:
-                    self.evaluate()
+                    summary = self.evaluate()
                 if c.env_steps - c.last_checkpoint >= cfg.checkpoint_every:
                     self.save()
-            summary = self.evaluate()
-            self.save()
+            if not summary or c.last_eval != c.env_steps:
+                summary = self.evaluate()
+            if c.last_checkpoint != c.env_steps:
+                self.save()
             return summary
         finally:
             bar.close()

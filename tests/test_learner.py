@@ -167,3 +167,17 @@ def test_update_is_deterministic_given_state() -> None:
         _, mb, pb = update(b, copy.deepcopy(batch))
     assert ma == mb and np.array_equal(pa, pb)
     assert same(params(a.actor), params(b.actor))
+
+
+@pytest.mark.parametrize("dueling", [False, True])
+def test_member_forward_matches_the_batched_forward(dueling: bool) -> None:
+    """The per-agent-loop benchmark baseline computes exactly what the batched modules compute."""
+    torch.manual_seed(0)
+    critic = StackedCritic(SPEC, hidden=16, n_critics=2, dueling=dueling)
+    batch = random_batch(SPEC, b=8)
+    state = joint_state(batch.obs)
+    joint = torch.rand(SPEC.n_agents, 8, SPEC.n_agents * SPEC.action_dim)
+    q = critic(state, joint)
+    for c in range(2):
+        for i in range(SPEC.n_agents):
+            torch.testing.assert_close(critic.forward_member(c, i, state, joint[i]), q[c, i])
