@@ -104,7 +104,6 @@ class StackedCritic(nn.Module):
 
     def forward(self, state: torch.Tensor, joint_act: torch.Tensor) -> torch.Tensor:
         n, batch = self.spec.n_agents, state.shape[0]
-        groups = self.n_critics * n
         if not self.dueling:
             x = torch.cat([state.unsqueeze(0).expand(n, -1, -1), joint_act], dim=-1)
             return self.q_net(self._tile(x)).view(self.n_critics, n, batch)
