@@ -2,6 +2,9 @@
 
     ecl train --config FILE [--set dotted.key=value ...] [--run-id ID] [--no-progress]
     ecl train --resume RUN_DIR [--set train.total_steps=N]
+    ecl router|buffer|learner|rollout|evaluator --config FILE [--set k=v] [--instance ID]
+    ecl up [--config FILE] [--workers N] | ecl down | ecl status | ecl logs
+    ecl eval [--episodes N] [--seed S] [--run RUN] [--json] [--trace]
 """
 
 from __future__ import annotations
@@ -48,9 +51,53 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _service(name: str):
+    def run(args: argparse.Namespace) -> int:
+        from services.runner import run_service
+
+        return run_service(name, args)
+
+    return run
+
+
+def _cluster(args: argparse.Namespace) -> int:
+    from services import supervise
+
+    if args.command == "up":
+        return supervise.up(args.config, args.set, args.workers, args.runs_dir)
+    return {"down": supervise.down, "status": supervise.status, "logs": supervise.logs}[args.command](args.runs_dir)
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from services.evaluator.client import cli_main
+
+    return cli_main(args.rest)
+
+
+def _add_cluster_commands(sub: argparse._SubParsersAction) -> None:
+    from services.runner import SERVICES, add_service_args
+
+    for name in SERVICES:
+        p = sub.add_parser(name, help=f"run the {name} service")
+        add_service_args(p, name)
+        p.set_defaults(func=_service(name))
+    up = sub.add_parser("up", help="start the local cluster under supervisord")
+    up.add_argument("--config", default="configs/simple_tag/ecl_mad3pg.yaml")
+    up.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    up.add_argument("--workers", type=int, default=2)
+    for name in ("up", "down", "status", "logs"):
+        p = up if name == "up" else sub.add_parser(name, help=f"{name} of the local cluster")
+        p.add_argument("--runs-dir", default="runs")
+        p.set_defaults(func=_cluster)
+    ev = sub.add_parser("eval", help="query the running evaluator (ecl eval --help)", add_help=False)
+    ev.add_argument("rest", nargs=argparse.REMAINDER)
+    ev.set_defaults(func=_eval)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ecl", description="ECL-MAD3PG: train, serve and evaluate.")
     sub = parser.add_subparsers(dest="command", required=True)
+    _add_cluster_commands(sub)
     train = sub.add_parser("train", help="single-process training (no network)")
     train.add_argument("--config", help="YAML config, e.g. configs/simple_tag/ecl_mad3pg.yaml")
     train.add_argument("--resume", help="run directory to continue from its latest checkpoint")

@@ -110,6 +110,31 @@ class TrainConfig:
 
 
 @dataclass(frozen=True)
+class ClusterConfig:
+    """How the services of one run find each other and pace themselves (ignored by `ecl train`)."""
+
+    router: str = "tcp/127.0.0.1:7447"
+    """The router's listen endpoint; every other service connects to it (env ECL_ZENOH_CONNECT overrides)."""
+    exp_batch: int = 50
+    """Joint transitions per experience message from a rollout worker."""
+    max_unacked: int = 8
+    """Experience batches a worker may have in flight without an ack before it pauses (back-pressure)."""
+    resend_after_s: float = 2.0
+    """A worker resends a batch that has no ack after this long (covers a buffer restart)."""
+    weights_every: int = 50
+    """Learner updates between two weight publications."""
+    prefetch: int = 2
+    """Sampled batches the learner keeps queued while it computes on the current one."""
+    sample_timeout_s: float = 5.0
+    checkpoint_every_updates: int = 2000
+    eval_every_s: float = 30.0
+    """The evaluator measures at most this often (and only when a new weights version has arrived)."""
+    eval_episodes: int = 5
+    status_every_s: float = 5.0
+    """How often each service logs its counters to its Rerun recording."""
+
+
+@dataclass(frozen=True)
 class RunConfig:
     seed: int = 0
     run_id: str = ""
@@ -120,6 +145,7 @@ class RunConfig:
     replay: ReplayConfig = field(default_factory=ReplayConfig)
     explore: ExploreConfig = field(default_factory=ExploreConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+    cluster: ClusterConfig = field(default_factory=ClusterConfig)
 
     def __post_init__(self) -> None:
         _check_choices(self)
@@ -131,7 +157,8 @@ _CHOICES = {
     "replay.kind": ("uniform", "per", "clustered"),
     "explore.kind": ("epsilon", "gumbel"),
 }
-_POSITIVE = ("algo.policy_delay", "algo.hidden", "algo.batch_size", "replay.capacity", "replay.n_strata",
+_POSITIVE = ("cluster.exp_batch", "cluster.max_unacked", "cluster.weights_every", "cluster.prefetch",
+             "cluster.eval_episodes", "cluster.checkpoint_every_updates", "algo.policy_delay", "algo.hidden", "algo.batch_size", "replay.capacity", "replay.n_strata",
              "replay.recluster_every", "train.update_every", "train.eval_episodes", "train.torch_threads")
 _UNIT = ("algo.gamma", "algo.tau", "explore.noise", "replay.alpha", "replay.beta_start", "replay.beta_end")
 

@@ -37,15 +37,17 @@ def blueprint(agents: tuple[str, ...], teams: tuple[str, ...]) -> rrb.Blueprint:
     return rrb.Blueprint(rrb.Grid(*per_agent, *others), collapse_panels=True)
 
 
-def open_recording(path: Path, run_id: str, agents: tuple[str, ...], teams: tuple[str, ...]) -> rr.RecordingStream:
-    """A recording that saves to `path` (and streams to $ECL_RERUN_URL if set), with styles and blueprint."""
+def open_recording(path: Path, run_id: str, agents: tuple[str, ...] = (), teams: tuple[str, ...] = ()
+                   ) -> rr.RecordingStream:
+    """A recording that saves to `path` (and streams to $ECL_RERUN_URL if set). With `agents`, it also carries
+    the Q-versus-return blueprint and series styles (only one process per run should send the blueprint)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     rec = rr.RecordingStream(APP_ID, recording_id=run_id)
     sinks: list = [rr.FileSink(str(path))]
     url = os.environ.get("ECL_RERUN_URL")
     if url:
         sinks.append(rr.GrpcSink(url))
-    rec.set_sinks(*sinks, default_blueprint=blueprint(agents, teams))
+    rec.set_sinks(*sinks, default_blueprint=blueprint(agents, teams) if agents else None)
     for a in agents:
         rec.log(f"eval/{a}/q_estimate", rr.SeriesLines(colors=[Q_COLOR], names="Q estimate", widths=2), static=True)
         rec.log(f"eval/{a}/true_return", rr.SeriesLines(colors=[RETURN_COLOR], names="true return", widths=2),
@@ -53,9 +55,9 @@ def open_recording(path: Path, run_id: str, agents: tuple[str, ...], teams: tupl
     return rec
 
 
-def log_scalars(rec: rr.RecordingStream, step: int, values: dict[str, float]) -> None:
-    """Log {entity: value} at `step` on the "step" timeline; non-finite values are skipped."""
-    rec.set_time("step", sequence=int(step))
+def log_scalars(rec: rr.RecordingStream, step: int, values: dict[str, float], timeline: str = "step") -> None:
+    """Log {entity: value} at `step` on `timeline` (env steps by default); non-finite values are skipped."""
+    rec.set_time(timeline, sequence=int(step))
     for entity, value in values.items():
         if value is not None and np.isfinite(value):
             rec.log(entity, rr.Scalars(float(value)))

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import time
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
 
@@ -63,7 +63,8 @@ class Trainer:
         self.env = make_env(cfg.env)
         self.spec = self.env.spec
         self.learner = make_learner(self.spec, cfg.algo, cfg.seed)
-        self.table = make_table(cfg.replay, self.spec)
+        # The loop itself fixes samples per insert; a Reverb-style limiter here could only refuse inserts.
+        self.table = make_table(replace(cfg.replay, samples_per_insert=None, error_buffer=None), self.spec)
         self.act_rng = np.random.default_rng(cfg.seed)
         self.sample_rng = np.random.default_rng(cfg.seed + 7)
         self.policy = Policy(self.learner.actor, self.spec, cfg.explore, self.act_rng)

@@ -11,6 +11,10 @@ algo:
   gamma: 0.9
 replay:
   capacity: 300000
+  # Cluster pacing (the buffer's SampleToInsertRatio): the same 16 samples per insert as the single-process
+  # schedule (batch 64 x 25 updates per 100 env steps); the trainer enforces its ratio by construction.
+  samples_per_insert: 16.0
+  error_buffer: 4000.0
 explore:
   kind: epsilon
   noise: 0.1

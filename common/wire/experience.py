@@ -1,0 +1,142 @@
+"""Experience on the wire: joint transitions from rollout workers to the buffer, and the buffer's acks.
+
+`Transitions` is the batch of joint steps shared by ExperienceBatch (worker -> buffer) and the sampled
+batches of a SampleReply (buffer -> learner); its decoder checks every array against the run's EnvSpec:
+dtype, shape `[B, n_agents, ...]`, finite values, zero observation padding past each agent's true size, and
+action indices inside each field's range, so nothing malformed reaches replay storage.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from common.spec import EnvSpec
+from common.wire.codec import (
+    DEFAULT_LIMITS,
+    WireError,
+    WireLimits,
+    check_fields,
+    decode_array,
+    encode_array,
+    pack_message,
+    unpack_message,
+)
+from common.wire.validate import req_int, req_list, req_name
+
+EXP = "exp"
+EXP_ACK = "exp_ack"
+MAX_SEQ = (1 << 63) - 1
+TRANSITION_FIELDS = ("obs", "act", "rew", "next_obs", "terminated", "truncated")
+
+
+@dataclass(frozen=True, eq=False)
+class Transitions:
+    """B joint steps. obs/next_obs float32 [B, n_agents, max_obs_dim] (zero padded), act int64
+    [B, n_agents, n_fields], rew float32 [B, n_agents], terminated/truncated bool [B, n_agents].
+    Decoded arrays are read-only views of the message bytes; copy before writing."""
+
+    obs: np.ndarray
+    act: np.ndarray
+    rew: np.ndarray
+    next_obs: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+
+    @property
+    def batch_size(self) -> int:
+        return int(self.obs.shape[0])
+
+
+@dataclass(frozen=True, eq=False)
+class ExperienceBatch:
+    """What a worker publishes on `Keys.exp(worker_id)`: `seq` counts its batches from 0; `policy_version`
+    is the Weights version that acted."""
+
+    worker_id: str
+    seq: int
+    policy_version: int
+    data: Transitions
+
+
+@dataclass(frozen=True)
+class ExperienceAck:
+    """Buffer -> worker: every seq <= `upto` is handled (-1: none yet), plus the listed `seqs` above it."""
+
+    worker_id: str
+    upto: int
+    seqs: tuple[int, ...] = ()
+
+
+def transitions_body(t: Transitions, where: str = EXP) -> dict[str, Any]:
+    return {
+        "obs": encode_array(t.obs, "float32", f"{where}.obs"),
+        "act": encode_array(t.act, "int64", f"{where}.act"),
+        "rew": encode_array(t.rew, "float32", f"{where}.rew"),
+        "next_obs": encode_array(t.next_obs, "float32", f"{where}.next_obs"),
+        "terminated": encode_array(t.terminated, "bool", f"{where}.terminated"),
+        "truncated": encode_array(t.truncated, "bool", f"{where}.truncated"),
+    }
+
+
+def _check_padding(obs: np.ndarray, spec: EnvSpec, where: str) -> None:
+    for i, dim in enumerate(spec.obs_dims):
+        if dim < spec.max_obs_dim and obs[:, i, dim:].any():
+            raise WireError(
+                f"{where}: agent {i} ({spec.agents[i]}) padding [{dim}:{spec.max_obs_dim}] not zero"
+            )
+
+
+def decode_transitions(
+    msg: dict[str, Any], where: str, spec: EnvSpec, limits: WireLimits, batch: int | None = None
+) -> Transitions:
+    """Transitions from the already unpacked fields of `msg`; `batch` fixes B (else 1..max_batch)."""
+    n, d, f = spec.n_agents, spec.max_obs_dim, spec.n_fields
+    obs = decode_array(msg["obs"], f"{where}.obs", ("float32",), (batch, n, d), limits)
+    b = obs.shape[0]
+    if not 1 <= b <= limits.max_batch:
+        raise WireError(f"{where}.obs: batch size {b} not in [1, {limits.max_batch}]")
+    _check_padding(obs, spec, f"{where}.obs")
+    act = decode_array(msg["act"], f"{where}.act", ("int64",), (b, n, f), limits)
+    if act.size and (act.min() < 0 or (act >= np.asarray(spec.action_fields, dtype=np.int64)).any()):
+        raise WireError(f"{where}.act: index outside [0, action_fields) = {spec.action_fields}")
+    rew = decode_array(msg["rew"], f"{where}.rew", ("float32",), (b, n), limits)
+    next_obs = decode_array(msg["next_obs"], f"{where}.next_obs", ("float32",), (b, n, d), limits)
+    _check_padding(next_obs, spec, f"{where}.next_obs")
+    term = decode_array(msg["terminated"], f"{where}.terminated", ("bool",), (b, n), limits)
+    trunc = decode_array(msg["truncated"], f"{where}.truncated", ("bool",), (b, n), limits)
+    return Transitions(obs=obs, act=act, rew=rew, next_obs=next_obs, terminated=term, truncated=trunc)
+
+
+def encode_experience(batch: ExperienceBatch) -> bytes:
+    body = {"worker_id": batch.worker_id, "seq": batch.seq, "policy_version": batch.policy_version}
+    body.update(transitions_body(batch.data, EXP))
+    return pack_message(EXP, body)
+
+
+def decode_experience(data: bytes, spec: EnvSpec, limits: WireLimits = DEFAULT_LIMITS) -> ExperienceBatch:
+    msg = unpack_message(data, EXP, limits)
+    check_fields(msg, EXP, ("worker_id", "seq", "policy_version", *TRANSITION_FIELDS))
+    return ExperienceBatch(
+        worker_id=req_name(msg["worker_id"], f"{EXP}.worker_id"),
+        seq=req_int(msg["seq"], f"{EXP}.seq", 0, MAX_SEQ),
+        policy_version=req_int(msg["policy_version"], f"{EXP}.policy_version", 0, MAX_SEQ),
+        data=decode_transitions(msg, EXP, spec, limits),
+    )
+
+
+def encode_ack(ack: ExperienceAck) -> bytes:
+    return pack_message(EXP_ACK, {"worker_id": ack.worker_id, "upto": ack.upto, "seqs": list(ack.seqs)})
+
+
+def decode_ack(data: bytes, limits: WireLimits = DEFAULT_LIMITS) -> ExperienceAck:
+    msg = unpack_message(data, EXP_ACK, limits)
+    check_fields(msg, EXP_ACK, ("worker_id", "upto", "seqs"))
+    upto = req_int(msg["upto"], f"{EXP_ACK}.upto", -1, MAX_SEQ)
+    raw = req_list(msg["seqs"], f"{EXP_ACK}.seqs", limits.max_ack_seqs)
+    seqs = tuple(req_int(s, f"{EXP_ACK}.seqs[{i}]", upto + 1, MAX_SEQ) for i, s in enumerate(raw))
+    if any(a >= b for a, b in zip(seqs, seqs[1:], strict=False)):
+        raise WireError(f"{EXP_ACK}.seqs: must be strictly increasing")
+    return ExperienceAck(worker_id=req_name(msg["worker_id"], f"{EXP_ACK}.worker_id"), upto=upto, seqs=seqs)

@@ -1,0 +1,80 @@
+"""Actor weights on the wire: learner -> rollout workers and evaluator (publication and latest-queryable).
+
+A Weights message is a version and a name -> float32 tensor map (the actor's state_dict as numpy). The
+receiver passes the {name: shape} it expects from its own network, so a message from another architecture,
+with a missing or extra tensor, a wrong shape, a non-finite value or too many bytes is refused before any of
+it is loaded into a module.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+from common.wire.codec import (
+    DEFAULT_LIMITS,
+    WireError,
+    WireLimits,
+    check_fields,
+    decode_array,
+    encode_array,
+    pack_message,
+    unpack_message,
+)
+from common.wire.validate import req_int, req_map
+
+WEIGHTS = "weights"
+MAX_VERSION = (1 << 63) - 1
+_ENVELOPE_SLACK = 1 << 20  # bytes of msgpack framing allowed on top of the tensor bytes
+
+
+@dataclass(frozen=True, eq=False)
+class Weights:
+    """`version` increases with every publication; `tensors` maps state_dict names to float32 arrays."""
+
+    version: int
+    tensors: Mapping[str, np.ndarray]
+
+
+def expected_shapes(tensors: Mapping[str, Any]) -> dict[str, tuple[int, ...]]:
+    """{name: shape} of a state_dict-like mapping (torch tensors or numpy arrays), for decode_weights."""
+    return {name: tuple(int(d) for d in value.shape) for name, value in tensors.items()}
+
+
+def encode_weights(weights: Weights) -> bytes:
+    tensors = {
+        name: encode_array(value, "float32", f"{WEIGHTS}.tensors.{name}")
+        for name, value in weights.tensors.items()
+    }
+    return pack_message(WEIGHTS, {"version": weights.version, "tensors": tensors})
+
+
+def decode_weights(
+    data: bytes, expected: Mapping[str, tuple[int, ...]], limits: WireLimits = DEFAULT_LIMITS
+) -> Weights:
+    """Decode and check against `expected` ({name: shape}); tensors are read-only views of `data`."""
+    bound = max(limits.max_message_bytes, limits.max_weights_bytes + _ENVELOPE_SLACK)
+    msg = unpack_message(data, WEIGHTS, limits, max_bytes=bound)
+    check_fields(msg, WEIGHTS, ("version", "tensors"))
+    version = req_int(msg["version"], f"{WEIGHTS}.version", 0, MAX_VERSION)
+    raw = req_map(msg["tensors"], f"{WEIGHTS}.tensors", limits.max_tensors)
+    missing = sorted(set(expected) - set(raw))
+    if missing:
+        raise WireError(f"{WEIGHTS}.tensors.{missing[0]}: missing")
+    extra = sorted(str(k)[:64] for k in raw if k not in expected)
+    if extra:
+        raise WireError(f"{WEIGHTS}.tensors.{extra[0]}: unknown tensor")
+    total = 0
+    out: dict[str, np.ndarray] = {}
+    for name, shape in expected.items():
+        where = f"{WEIGHTS}.tensors.{name}"
+        arr = decode_array(raw[name], where, ("float32",), tuple(shape), limits)
+        total += arr.nbytes
+        if total > limits.max_weights_bytes:
+            raise WireError(f"{where}: tensors exceed {limits.max_weights_bytes} bytes in total")
+        out[name] = arr
+    return Weights(version=version, tensors=MappingProxyType(out))

@@ -1,0 +1,155 @@
+"""What every service shares: a Zenoh session, a liveliness token, a status queryable, counters of what
+came in and what was refused, clean shutdown on SIGTERM/SIGINT, and its Rerun recording.
+
+A service is a thin host: it wires `common/` pieces to Zenoh through a `ServiceHost` and holds no algorithm
+logic. The session is always closed on the way out (a zenoh session with callbacks left open hangs the
+process at exit; api-facts.md), and opening retries until the router answers, so a supervisor may start the
+services in any order and a restarted router is simply waited for.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import signal
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from common.config import RunConfig
+from common.keys import Keys
+from common.wire import Status, WireError, encode_status
+from common.zenoh_session import ZenohOpenError, endpoints_from, reply_error, session_config
+
+log = logging.getLogger("ecl")
+
+
+def setup_logging(service: str, instance: str) -> None:
+    logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {service}/{instance} %(levelname)s %(message)s")
+
+
+def run_dir_of(cfg: RunConfig) -> Path:
+    if not cfg.run_id:
+        raise ValueError("run_id: services need an explicit run id (ecl up sets one)")
+    return Path(cfg.runs_dir) / cfg.run_id
+
+
+class ServiceHost:
+    """Use as a context manager: `with ServiceHost("buffer", "0", cfg) as host: ...`."""
+
+    def __init__(self, service: str, instance: str, cfg: RunConfig, mode: str = "client") -> None:
+        self.service, self.instance, self.cfg, self.mode = service, instance, cfg, mode
+        self.keys = Keys(cfg.run_id)
+        self.run_dir = run_dir_of(cfg)
+        self.stop = threading.Event()
+        self.started = time.monotonic()
+        self.counters: dict[str, Any] = {"messages_in": 0, "messages_out": 0, "rejected": 0,
+                                         "last_rejection": None}
+        self.status_provider: Callable[[], dict[str, Any]] = dict
+        self._lock = threading.Lock()
+        self.session: zenoh.Session | None = None
+        self._declared: list[Any] = []
+
+    # --- lifecycle ----------------------------------------------------------------------------------
+    def _config(self) -> zenoh.Config:
+        router = self.cfg.cluster.router
+        if self.mode == "router":
+            ep = endpoints_from(self.service, listen=[router])
+            return session_config("router", listen=ep.listen)
+        ep = endpoints_from(self.service, connect=[router])
+        return session_config(self.mode, listen=ep.listen, connect=ep.connect, allow_remote=False)
+
+    def _open(self) -> zenoh.Session:
+        delay = 0.1
+        while not self.stop.is_set():
+            try:
+                return zenoh.open(self._config())
+            except zenoh.ZError as exc:
+                log.warning("waiting for the router (%s)", exc)
+                self.stop.wait(delay)
+                delay = min(delay * 2, 2.0)
+        raise ZenohOpenError("stopped before the session opened")
+
+    def __enter__(self) -> ServiceHost:
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, lambda *_: self.stop.set())
+        self.session = self._open()
+        self._declared.append(self.session.liveliness().declare_token(self.keys.alive(self.service, self.instance)))
+        self.declare_queryable(self.keys.status(self.service, self.instance), self._on_status)
+        log.info("up: run %s, session %s", self.cfg.run_id, self.mode)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop.set()
+        for item in reversed(self._declared):
+            with contextlib.suppress(zenoh.ZError):
+                item.undeclare()
+        if self.session is not None:
+            self.session.close()
+        log.info("stopped")
+
+    # --- declarations -------------------------------------------------------------------------------
+    def declare_queryable(self, key: str, handler: Any) -> Any:
+        q = self.session.declare_queryable(key, self._guard(handler, query=True))
+        self._declared.append(q)
+        return q
+
+    def declare_subscriber(self, key: str, handler: Any) -> Any:
+        sub = self.session.declare_subscriber(key, self._guard(handler, query=False))
+        self._declared.append(sub)
+        return sub
+
+    def declare_publisher(self, key: str, block: bool = True) -> Any:
+        cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
+        pub = self.session.declare_publisher(key, congestion_control=cc, reliability=zenoh.Reliability.RELIABLE)
+        self._declared.append(pub)
+        return pub
+
+    def _guard(self, handler: Any, query: bool) -> Any:
+        """Wrap a callback so a malformed message or query is counted and refused, never fatal."""
+
+        def run(item: Any) -> None:
+            self.count("messages_in")
+            try:
+                handler(item)
+            except (WireError, ValueError) as exc:
+                self.reject(f"{item.key_expr}: {exc}")
+                if query:
+                    reply_error(item, exc)
+            except Exception as exc:  # a bug must not kill the session thread; it is logged and counted
+                log.exception("handler for %s failed", item.key_expr)
+                self.reject(f"{item.key_expr}: internal error {type(exc).__name__}: {exc}")
+                if query:
+                    reply_error(item, f"internal error: {exc}")
+
+        return run
+
+    # --- counters and status ------------------------------------------------------------------------
+    def count(self, name: str, by: int = 1) -> None:
+        with self._lock:
+            self.counters[name] = self.counters.get(name, 0) + by
+
+    def reject(self, reason: str) -> None:
+        with self._lock:
+            self.counters["rejected"] += 1
+            self.counters["last_rejection"] = reason[:500]
+        log.warning("rejected: %s", reason[:500])
+
+    def status_fields(self) -> dict[str, Any]:
+        with self._lock:
+            fields = {"service": self.service, "instance": self.instance, "run": self.cfg.run_id,
+                      "uptime_s": round(time.monotonic() - self.started, 3), **self.counters}
+        fields.update(self.status_provider())
+        return {k: v for k, v in fields.items() if v is None or isinstance(v, int | float | str | bool)}
+
+    def _on_status(self, query: zenoh.Query) -> None:
+        query.reply(query.key_expr, encode_status(Status(self.status_fields())))
+
+    def wait(self, seconds: float) -> bool:
+        """Sleep up to `seconds`; True when the service should stop."""
+        return self.stop.wait(seconds)

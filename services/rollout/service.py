@@ -1,0 +1,176 @@
+"""A rollout worker: steps its env with the latest actor weights and exploration, sends joint transitions.
+
+    ecl rollout --config FILE --instance w0     (or python -m services.rollout --config FILE --instance w0)
+
+- On start it asks the learner's latest-weights queryable for the current actor instead of waiting for the
+  next publication; until any weights exist it acts uniformly at random (warm-up).
+- New weights arrive on a subscriber thread and are decoded and validated there; the env loop only swaps
+  them in between steps, so acting never stalls on the network.
+- Transitions go out in batches of `cluster.exp_batch`, tagged with worker id, sequence number and policy
+  version. Each batch stays in an outbox until the buffer acknowledges it; unacknowledged batches are resent
+  after `cluster.resend_after_s`, and with `cluster.max_unacked` in flight the worker pauses (back-pressure).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+import zlib
+
+import numpy as np
+import torch
+import zenoh
+
+from common.acting import Policy
+from common.config import RunConfig
+from common.envs import make_env
+from common.networks import StackedActor
+from common.rerun_log import log_scalars, open_recording
+from common.wire import ExperienceBatch, Transitions, Weights, decode_ack, decode_weights, encode_experience
+from common.wire.weights import expected_shapes
+from common.zenoh_session import QueryError, query_one
+from services.host import ServiceHost
+
+log = logging.getLogger("ecl")
+FIELDS = ("obs", "act", "rew", "next_obs", "terminated", "truncated")
+
+
+def actor_shapes(actor: StackedActor) -> dict[str, tuple[int, ...]]:
+    return {f"actor.{k}": v for k, v in expected_shapes(actor.state_dict()).items()}
+
+
+def load_actor(actor: StackedActor, weights: Weights) -> None:
+    state = {k[len("actor."):]: torch.from_numpy(np.array(v)) for k, v in weights.tensors.items()
+             if k.startswith("actor.")}
+    actor.load_state_dict(state)
+
+
+class Worker:
+    def __init__(self, host: ServiceHost, cfg: RunConfig, worker_id: str) -> None:
+        torch.set_num_threads(1)
+        self.host, self.cfg, self.worker_id = host, cfg, worker_id
+        self.env = make_env(cfg.env)
+        self.spec = self.env.spec
+        self.actor = StackedActor(self.spec, cfg.algo.hidden)
+        self.shapes = actor_shapes(self.actor)
+        seed = cfg.seed * 1009 + zlib.crc32(worker_id.encode()) % 100_000
+        self.rng = np.random.default_rng(seed)
+        self.policy = Policy(self.actor, self.spec, cfg.explore, self.rng)
+        self.version = 0
+        self.incoming: Weights | None = None
+        self.lock = threading.Lock()
+        self.outbox: dict[int, tuple[float, bytes]] = {}
+        self.seq = 0
+        self.env_steps = self.episodes = self.resent = 0
+        self.episode_seed = seed
+
+    # --- weights ------------------------------------------------------------------------------------
+    def on_weights(self, sample: zenoh.Sample) -> None:
+        w = decode_weights(sample.payload.to_bytes(), self.shapes)
+        with self.lock:
+            if w.version > self.version and (self.incoming is None or w.version > self.incoming.version):
+                self.incoming = w
+
+    def fetch_latest(self) -> None:
+        try:
+            payload = query_one(self.host.session, self.host.keys.weights_latest, "part=actor", timeout=2.0)
+            w = decode_weights(payload, self.shapes)
+        except (QueryError, ValueError) as exc:
+            log.info("no weights yet (%s); acting randomly until they arrive", exc)
+            return
+        with self.lock:
+            self.incoming = w
+
+    def swap_weights(self) -> None:
+        with self.lock:
+            w, self.incoming = self.incoming, None
+        if w is not None and w.version > self.version:
+            load_actor(self.actor, w)
+            self.version = w.version
+
+    # --- experience ---------------------------------------------------------------------------------
+    def on_ack(self, sample: zenoh.Sample) -> None:
+        ack = decode_ack(sample.payload.to_bytes())
+        with self.lock:
+            for seq in [s for s in self.outbox if s <= ack.upto or s in ack.seqs]:
+                del self.outbox[seq]
+
+    def send(self, pub: zenoh.Publisher, rows: list[dict[str, np.ndarray]]) -> None:
+        data = Transitions(**{k: np.stack([r[k] for r in rows]) for k in FIELDS})
+        payload = encode_experience(ExperienceBatch(self.worker_id, self.seq, self.version, data))
+        with self.lock:
+            self.outbox[self.seq] = (time.monotonic(), payload)
+        self.seq += 1
+        pub.put(payload)
+        self.host.count("messages_out")
+
+    def resend_stale(self, pub: zenoh.Publisher) -> None:
+        now = time.monotonic()
+        with self.lock:
+            stale = [(s, p) for s, (t, p) in self.outbox.items() if now - t > self.cfg.cluster.resend_after_s]
+            for s, p in stale:
+                self.outbox[s] = (now, p)
+        for _, p in stale:
+            pub.put(p)
+            self.resent += 1
+
+    def wait_for_room(self, pub: zenoh.Publisher) -> None:
+        """Back-pressure: with max_unacked batches in flight, wait (resending) until the buffer catches up."""
+        while not self.host.stop.is_set():
+            with self.lock:
+                room = len(self.outbox) < self.cfg.cluster.max_unacked
+            if room:
+                return
+            self.resend_stale(pub)
+            self.host.wait(0.01)
+
+    def status(self) -> dict:
+        with self.lock:
+            unacked = len(self.outbox)
+        return {"worker_id": self.worker_id, "policy_version": self.version, "env_steps": self.env_steps,
+                "episodes": self.episodes, "batches_sent": self.seq, "unacked": unacked, "resent": self.resent,
+                "waiting_for": "buffer acks" if unacked >= self.cfg.cluster.max_unacked else ""}
+
+    # --- env loop -----------------------------------------------------------------------------------
+    def run_episode(self, pub: zenoh.Publisher, rows: list[dict[str, np.ndarray]]) -> np.ndarray:
+        obs = self.env.reset(seed=int(self.rng.integers(2**31 - 1)))
+        total = np.zeros(self.spec.n_agents)
+        done = False
+        while not done and not self.host.stop.is_set():
+            self.swap_weights()
+            act = self.policy.explore(obs, self.env_steps)
+            step = self.env.step(act)
+            rows.append({"obs": obs, "act": act, "rew": step.rew, "next_obs": step.obs,
+                         "terminated": step.terminated, "truncated": step.truncated})
+            total += step.rew
+            obs, done = step.obs, step.done
+            self.env_steps += 1
+            if len(rows) >= self.cfg.cluster.exp_batch:
+                self.wait_for_room(pub)
+                self.send(pub, rows)
+                rows.clear()
+        self.episodes += 1
+        return total
+
+
+def main(cfg: RunConfig, instance: str = "w0") -> int:
+    with ServiceHost("rollout", instance, cfg) as host:
+        worker = Worker(host, cfg, instance)
+        host.status_provider = worker.status
+        pub = host.declare_publisher(host.keys.exp(instance))
+        host.declare_subscriber(host.keys.weights, worker.on_weights)
+        host.declare_subscriber(host.keys.exp_ack(instance), worker.on_ack)
+        worker.fetch_latest()
+        rec = open_recording(host.run_dir / f"rollout-{instance}.rrd", cfg.run_id)
+        rows: list[dict[str, np.ndarray]] = []
+        idx = {a: i for i, a in enumerate(worker.spec.agents)}
+        while not host.stop.is_set():
+            rewards = worker.run_episode(pub, rows)
+            worker.resend_stale(pub)
+            teams = {f"reward/{t}/{instance}": float(np.mean([rewards[idx[a]] for a in m]))
+                     for t, m in worker.spec.teams.items()}
+            log_scalars(rec, worker.env_steps, teams)
+        worker.env.close()
+        rec.flush()
+    return 0

@@ -1,0 +1,192 @@
+"""`ecl up | down | status | logs`: the local cluster under supervisord (configured from deploy/local/).
+
+`up` resolves the config once (run id included) into runs/<run>/config.yaml, renders the supervisor config
+for router, buffer, learner, evaluator and N rollout workers, starts supervisord (which restarts a crashed
+service), waits until every service's liveliness token is visible, and records the run in runs/CURRENT.
+`down` asks supervisord to stop everything (SIGTERM, then SIGKILL after stopwaitsecs) and waits until its
+pid is gone; checkpoints, metrics, logs and .rrd recordings stay in runs/<run>/.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+from common.config import RunConfig, from_dict, load_config, to_dict
+from common.keys import Keys
+from common.trainer import default_run_id
+from common.wire import decode_status
+from common.zenoh_session import QueryError, alive_members, open_session, query_one
+
+ROOT = Path(__file__).resolve().parents[1]
+TEMPLATES = ROOT / "deploy" / "local"
+ORDER = (("router", 10), ("buffer", 20), ("learner", 30), ("evaluator", 40))
+VIEWER_PORT = 9876
+
+
+def _port_of(endpoint: str) -> tuple[str, int]:
+    host, port = endpoint.split("/", 1)[1].rsplit(":", 1)
+    return host.strip("[]"), int(port)
+
+
+def _listening(host: str, port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.settimeout(0.2)
+        return s.connect_ex((host, port)) == 0
+
+
+def members(workers: int) -> list[tuple[str, str, int]]:
+    """(service, instance, priority) of every process in the cluster."""
+    out = [(name, "0", prio) for name, prio in ORDER]
+    return out + [("rollout", f"w{i}", 50) for i in range(workers)]
+
+
+def render(cfg_path: Path, run_dir: Path, workers: int, rerun_url: str) -> str:
+    program = (TEMPLATES / "program.tmpl").read_text()
+    blocks = []
+    for service, instance, prio in members(workers):
+        name = service if service != "rollout" else f"rollout-{instance}"
+        blocks.append(program.format(name=name, service=service, instance=instance, priority=prio,
+                                     python=sys.executable, config=cfg_path, root=ROOT, run_dir=run_dir))
+    return (TEMPLATES / "supervisord.conf.tmpl").read_text().format(
+        run_dir=run_dir, root=ROOT, rerun_url=rerun_url, programs="\n".join(blocks))
+
+
+def current_run(runs_dir: Path) -> Path:
+    pointer = runs_dir / "CURRENT"
+    if not pointer.exists():
+        raise SystemExit(f"no cluster recorded in {pointer}; start one with `make up`")
+    return runs_dir / pointer.read_text().strip()
+
+
+def _bin(name: str) -> str:
+    return str(Path(sys.executable).with_name(name))
+
+
+def wait_for_members(cfg: RunConfig, workers: int, timeout: float) -> list[str]:
+    """Block until every member's liveliness token is visible; return what is missing at the deadline."""
+    keys = Keys(cfg.run_id)
+    want = {keys.alive(s, i) for s, i, _ in members(workers)}
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            with open_session("client", connect=[cfg.cluster.router]) as s:
+                while time.monotonic() < deadline:
+                    missing = want - set(alive_members(s, keys.alive_of(), timeout=1.0))
+                    if not missing:
+                        return []
+                    time.sleep(0.3)
+        except ConnectionError:
+            time.sleep(0.3)
+    return sorted(want)
+
+
+def up(config: str, overrides: list[str], workers: int, runs_dir: str = "runs", timeout: float = 90.0) -> int:
+    cfg = load_config(config, [*overrides, f"runs_dir={runs_dir}"])
+    cfg = from_dict(RunConfig, {**to_dict(cfg), "run_id": default_run_id(cfg).replace(".", "-")})
+    from common.replay import RateLimiterError
+    from services.buffer.service import validate_pacing
+
+    try:
+        validate_pacing(cfg)
+    except RateLimiterError as exc:
+        print(f"ecl up: replay pacing would deadlock: {exc}", file=sys.stderr)
+        return 2
+    host, port = _port_of(cfg.cluster.router)
+    if _listening(host, port):
+        print(f"ecl up: {host}:{port} is already in use (a cluster already up? run `make down`)", file=sys.stderr)
+        return 1
+    run_dir = (Path(runs_dir) / cfg.run_id).resolve()
+    (run_dir / "logs").mkdir(parents=True, exist_ok=True)
+    cfg_path = run_dir / "config.yaml"
+    cfg_path.write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    url = f"rerun+http://127.0.0.1:{VIEWER_PORT}/proxy" if _listening("127.0.0.1", VIEWER_PORT) else ""
+    conf = run_dir / "supervisord.conf"
+    conf.write_text(render(cfg_path, run_dir, workers, url))
+    subprocess.run([_bin("supervisord"), "-c", str(conf)], check=True, cwd=ROOT)
+    (Path(runs_dir) / "CURRENT").write_text(cfg.run_id)
+    missing = wait_for_members(cfg, workers, timeout)
+    if missing:
+        print(f"ecl up: not every service came up within {timeout:.0f} s: {missing}; see `make logs`",
+              file=sys.stderr)
+        return 1
+    print(f"cluster up: run {cfg.run_id} ({cfg.algo.name} on {cfg.env.name}, {workers} rollout workers)")
+    print(f"  router      {cfg.cluster.router} (loopback only)")
+    print(f"  recordings  {run_dir}/*.rrd   open together:  .venv/bin/rerun {run_dir}/*.rrd")
+    print("  live view   make viewer (before make up), then open http://127.0.0.1:9090")
+    print("  status      make status      logs: make logs      evaluate: .venv/bin/ecl eval --json")
+    print("  stop        make down")
+    return 0
+
+
+def _supervisord_pid(run_dir: Path) -> int | None:
+    try:
+        return int((run_dir / "supervisord.pid").read_text().strip())
+    except (OSError, ValueError):
+        return None
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def down(runs_dir: str = "runs", timeout: float = 60.0) -> int:
+    try:
+        run_dir = current_run(Path(runs_dir))
+    except SystemExit as exc:
+        print(exc, file=sys.stderr)
+        return 0
+    pid = _supervisord_pid(run_dir)
+    if pid is None or not _alive(pid):
+        print(f"no running cluster for {run_dir.name}")
+        return 0
+    os.kill(pid, signal.SIGTERM)  # supervisord stops every program (TERM, then KILL after stopwaitsecs)
+    deadline = time.monotonic() + timeout
+    while _alive(pid) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    if _alive(pid):
+        print(f"supervisord {pid} did not stop within {timeout:.0f} s", file=sys.stderr)
+        return 1
+    print(f"cluster down; checkpoints, metrics, logs and recordings are in {run_dir}")
+    return 0
+
+
+def status(runs_dir: str = "runs") -> int:
+    run_dir = current_run(Path(runs_dir))
+    cfg = load_config(run_dir / "config.yaml")
+    subprocess.run([_bin("supervisorctl"), "-c", str(run_dir / "supervisord.conf"), "status"], check=False)
+    keys = Keys(cfg.run_id)
+    try:
+        with open_session("client", connect=[cfg.cluster.router]) as s:
+            live = alive_members(s, keys.alive_of(), timeout=1.0)
+            print(f"\nlive members of run {cfg.run_id}: {len(live)}")
+            for key in live:
+                service, instance = keys.member_of(key)
+                try:
+                    fields = decode_status(query_one(s, keys.status(service, instance), timeout=2.0)).fields
+                except (QueryError, ValueError) as exc:
+                    fields = {"status": f"unavailable ({exc})"}
+                shown = {k: v for k, v in fields.items() if k not in ("service", "instance", "run")}
+                print(f"  {service}/{instance}: " + ", ".join(f"{k}={v}" for k, v in shown.items()))
+    except ConnectionError as exc:
+        print(f"router {cfg.cluster.router} unreachable: {exc}")
+        return 1
+    return 0
+
+
+def logs(runs_dir: str = "runs") -> int:
+    run_dir = current_run(Path(runs_dir))
+    files = sorted(str(p) for p in (run_dir / "logs").glob("*.log"))
+    os.execvp("tail", ["tail", "-n", "20", "-F", *files])
+    return 0
