@@ -109,7 +109,7 @@ def timed(fn, tds: np.ndarray) -> float:
 
 
 def compare(kind: str, capacity: int, rb, iters: int, rng: np.random.Generator) -> dict:
-    """ms per sample+update for one of our samplers and cpprb, alternating halves of `iters` rounds."""
+    """ms per sample+update for one of our samplers and cpprb, alternating in 8 chunks of `iters` rounds."""
     table = make_table(BenchCfg(kind, capacity), SPEC)
     fill(capacity, rng, table.insert)
     slots = np.arange(capacity)
@@ -119,9 +119,9 @@ def compare(kind: str, capacity: int, rb, iters: int, rng: np.random.Generator) 
         ours_round(table, rng, td)
         cpprb_round(rb, td)
     ours = theirs = 0.0
-    for half in np.array_split(tds, 4):
-        ours += timed(lambda td: ours_round(table, rng, td), half)
-        theirs += timed(lambda td: cpprb_round(rb, td), half)
+    for chunk in np.array_split(tds, 8):
+        ours += timed(lambda td: ours_round(table, rng, td), chunk)
+        theirs += timed(lambda td: cpprb_round(rb, td), chunk)
     out = {"ours_ms": 1e3 * ours / iters, "cpprb_ms": 1e3 * theirs / iters, "rounds": iters}
     out["ratio_ours_over_cpprb"] = out["ours_ms"] / out["cpprb_ms"]
     if kind == "clustered":

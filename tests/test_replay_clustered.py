@@ -249,3 +249,13 @@ def test_dense_strata_moves_and_rebuilds_stay_consistent_for_any_live_set() -> N
     strata.rebuild(prefix, rng.integers(0, 4, 50))
     strata.check()
     assert set(strata.live().tolist()) == set(range(50)) and len(before) > 120
+
+
+def test_updates_on_an_empty_table_do_not_count_as_a_clustering() -> None:
+    rng = np.random.default_rng(15)
+    t = table(kind="clustered", capacity=20, recluster_every=1)
+    t.update_priorities(np.zeros(0), np.zeros(0), np.zeros(0))
+    assert t.sampler.n_reclusters == 0
+    t.insert(batch(20, rng))
+    set_priorities(t, 10.0 ** rng.uniform(-3, 1, 20))  # recluster_every=1: clusters right here
+    assert t.sampler.n_reclusters == 1 and np.count_nonzero(t.sampler.strata.cnt) > 1

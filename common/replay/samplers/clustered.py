@@ -151,9 +151,9 @@ class ClusteredSampler:
         """Step 2: refit the strata on the current log-priorities and recompute the masses exactly."""
         live = np.flatnonzero(self.strata.label >= 0)
         self.updates_since_recluster = 0
-        self.n_reclusters += 1
         if live.size == 0:
-            return
+            return  # nothing to cluster; the first sample after data arrives will cluster
+        self.n_reclusters += 1
         x = np.log(self.p[live])
         fit_rng = np.random.default_rng([self.seed, self.n_reclusters])
         fit_on = x if x.size <= self.fit_sample else x[fit_rng.integers(0, x.size, self.fit_sample)]
@@ -175,6 +175,8 @@ class ClusteredSampler:
 
     def probabilities(self) -> np.ndarray:
         label = self.strata.label
+        if not self.strata.cnt.any():
+            return np.zeros(self.capacity)
         per_slot = self.mass / (self.mass.sum() * np.maximum(self.strata.cnt, 1))
         return np.where(label >= 0, per_slot[np.maximum(label, 0)], 0.0)
 
