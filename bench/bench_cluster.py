@@ -13,6 +13,7 @@ All in one run on the same machine and config (simple_tag ECL-MAD3PG, samples pe
 
 from __future__ import annotations
 
+import contextlib
 import json
 import tempfile
 import threading
@@ -25,9 +26,9 @@ from common.config import load_config
 from common.learner import make_learner
 from common.trainer import Trainer
 from common.wire import SampleRequest, Weights, decode_weights, encode_sample_request, encode_weights
-from common.zenoh_session import open_session, query_one
+from common.zenoh_session import QueryError, open_session, query_one
 from services.learner.service import weight_tensors
-from tests.cluster_util import new_cluster
+from tests.cluster_util import client, new_cluster
 
 CONFIG = "configs/simple_tag/ecl_mad3pg.yaml"
 COMMON = ["replay.min_size_to_sample=2000", "explore.warmup_steps=1000", "replay.capacity=200000"]
@@ -57,14 +58,9 @@ def cluster_rates(workers: int, seconds: float) -> dict:
                 c.start(svc)
             for w in range(workers):
                 c.start("rollout", f"w{w}")
-            with open_session("client", connect=[c.endpoint]) as s:
+            with client(c.endpoint) as s:
                 deadline = time.monotonic() + 120
-                while time.monotonic() < deadline:
-                    try:
-                        if c.status(s, "learner")["updates"] > 100:
-                            break
-                    except Exception:  # not up yet
-                        pass
+                while time.monotonic() < deadline and _updates(c, s) <= 100:
                     time.sleep(0.5)
                 b0, u0, t0 = c.status(s, "buffer")["inserts_total"], c.status(s, "learner")["updates"], time.time()
                 time.sleep(seconds)
@@ -75,15 +71,20 @@ def cluster_rates(workers: int, seconds: float) -> dict:
     return {"env_steps_per_s": (b1 - b0) / (t1 - t0), "updates_per_s": (u1 - u0) / (t1 - t0), "sample_rtt": rtt}
 
 
+def _updates(c, s) -> int:
+    try:
+        return int(c.status(s, "learner")["updates"])
+    except Exception:  # not up yet
+        return 0
+
+
 def sample_rtt(session, key: str, n: int = 100) -> dict:
     params = encode_sample_request(SampleRequest(batch_size=64, beta=0.4))
     times = []
     for _ in range(n):
         t0 = time.perf_counter()
-        try:
+        with contextlib.suppress(QueryError):  # refused by the rate limiter: still a full round trip
             query_one(session, key, params, timeout=5.0)
-        except Exception:  # refused by the rate limiter: still a full round trip
-            pass
         times.append((time.perf_counter() - t0) * 1000)
     return {"p50_ms": float(np.percentile(times, 50)), "p99_ms": float(np.percentile(times, 99)), "n": n}
 

@@ -9,11 +9,13 @@ pid is gone; checkpoints, metrics, logs and .rrd recordings stay in runs/<run>/.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -56,7 +58,13 @@ def render(cfg_path: Path, run_dir: Path, workers: int, rerun_url: str) -> str:
         blocks.append(program.format(name=name, service=service, instance=instance, priority=prio,
                                      python=sys.executable, config=cfg_path, root=ROOT, run_dir=run_dir))
     return (TEMPLATES / "supervisord.conf.tmpl").read_text().format(
-        run_dir=run_dir, root=ROOT, rerun_url=rerun_url, programs="\n".join(blocks))
+        run_dir=run_dir, root=ROOT, rerun_url=rerun_url, programs="\n".join(blocks), socket=control_socket(run_dir))
+
+
+def control_socket(run_dir: Path) -> Path:
+    """supervisord's unix socket: AF_UNIX paths are limited to ~100 bytes, so it lives in the temp dir."""
+    digest = hashlib.sha1(str(run_dir.resolve()).encode()).hexdigest()[:12]
+    return Path(tempfile.gettempdir()) / f"ecl-supervisor-{digest}.sock"
 
 
 def current_run(runs_dir: Path) -> Path:

@@ -11,7 +11,8 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -75,6 +76,25 @@ class Cluster:
         return dict(decode_status(query_one(session, self.keys.status(service, instance), timeout=3.0)).fields)
 
 
+@contextmanager
+def client(endpoint: str, timeout: float = 60.0) -> Iterator[Any]:
+    """A client session to the test router, retried while the router process is still starting."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            cm = open_session("client", connect=[endpoint])
+            session = cm.__enter__()
+            break
+        except ConnectionError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)
+    try:
+        yield session
+    finally:
+        cm.__exit__(None, None, None)
+
+
 def new_cluster(tmp: Path, config: str, overrides: list[str], run_id: str = "t") -> Cluster:
     tmp.mkdir(parents=True, exist_ok=True)
     return Cluster(run_id=run_id, runs_dir=tmp, port=free_tcp_port(), config=config, overrides=overrides)
@@ -93,4 +113,4 @@ def wait_until(check: Callable[[], bool], timeout: float, interval: float = 0.25
     raise AssertionError(f"timed out after {timeout} s waiting for {what or check} (last error: {last_exc})")
 
 
-__all__ = ["Cluster", "new_cluster", "open_session", "wait_until"]
+__all__ = ["Cluster", "client", "new_cluster", "open_session", "wait_until"]

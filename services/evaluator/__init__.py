@@ -1,0 +1,1 @@
+"""The evaluator service and its client (see service.py and client.py)."""

@@ -1,0 +1,306 @@
+"""The evaluator service: measures how far the learner's critic overestimates, live, while the run trains.
+
+    ecl evaluator --config FILE        (or python -m services.evaluator --config FILE)
+    ecl eval [--episodes N] [--seed S] [--json] [--trace]      (ask it; see client.py)
+
+- A subscriber on the weights key decodes and validates every actor publication (shapes from its own
+  networks) and remembers the newest version; the payload itself is not kept, because the measurement needs
+  the critic too.
+- When a newer version has been seen (at most once per `cluster.eval_every_s`), the main thread fetches
+  `part=all` (actor and critic) from the learner's latest-weights queryable, loads both, runs the shared
+  overestimation measurement (`common.overestimation.measure`, `cluster.eval_episodes` greedy episodes
+  rolled past the time limit) and streams Q estimate, true return, bias and RMSE per agent and the greedy
+  reward per team to `evaluator.rrd`, plus one JSON line per measurement to `evaluator_metrics.jsonl`.
+  On the evaluator the "step" timeline is the *policy version* (the learner's update count is not known
+  here). It is the one process of a run that sends the Q-versus-return blueprint.
+- Evaluation queries (`episodes`, `seed`, `trace`) are parsed on the Zenoh thread, so a bad parameter is
+  refused at once with a reason naming it; valid ones are queued and answered by the main thread between
+  (chunks of) periodic measurements, so nothing runs torch on two threads and every query gets an answer.
+  Before any weights arrive, queries are answered from the initial random networks (policy_version 0, with
+  a "note" saying so).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import queue
+import threading
+import time
+from functools import partial
+from typing import Any
+
+import numpy as np
+import torch
+import zenoh
+
+from common.acting import Policy
+from common.config import RunConfig
+from common.envs import make_env
+from common.learner import LearnerState, critic_values, make_learner
+from common.metrics import MetricsWriter
+from common.networks import StackedCritic
+from common.overestimation import EpisodeTrace, Measurement, measure
+from common.rerun_log import eval_scalars, log_scalars, open_recording
+from common.trainer import EVAL_SEED_BASE, primary_view
+from common.wire import EvalReply, EvalRequest, Weights, decode_eval_request, decode_weights, encode_eval_reply
+from common.wire.weights import expected_shapes
+from common.zenoh_session import QueryError, query_one, reply_error
+from services.host import ServiceHost
+from services.rollout.service import actor_shapes, load_actor
+
+log = logging.getLogger("ecl")
+CHUNK_EPISODES = 10
+"""Episodes measured per `measure` call; between chunks the service checks for shutdown."""
+MAX_TRACE_EPISODES = 100
+"""A trace carries every step of every episode; beyond this many episodes the reply would be too large."""
+MAX_QUEUED = 16
+"""Evaluation queries waiting for the main thread; more are refused as busy."""
+FETCH_TIMEOUT_S = 5.0
+FETCH_RETRY_S = 1.0
+RANDOM_NOTE = "no learner weights received yet: evaluated the initial (random) networks"
+
+
+# --- weights ---------------------------------------------------------------------------------------
+
+
+def critic_shapes(critic: StackedCritic) -> dict[str, tuple[int, ...]]:
+    return {f"critic.{k}": v for k, v in expected_shapes(critic.state_dict()).items()}
+
+
+def load_critic(critic: StackedCritic, weights: Weights) -> None:
+    state = {k[len("critic."):]: torch.from_numpy(np.array(v)) for k, v in weights.tensors.items()
+             if k.startswith("critic.")}
+    critic.load_state_dict(state)
+
+
+# --- results as plain JSON-like values -------------------------------------------------------------
+
+
+def measure_chunked(state: LearnerState, policy: Policy, cfg: RunConfig, episodes: int, seed: int,
+                    stop: threading.Event) -> Measurement | None:
+    """`measure` over `episodes` episodes from `seed`, CHUNK_EPISODES at a time; None when stopped midway.
+
+    Episode e still uses env seed `seed + e`, so the result equals one `measure(..., episodes, seed)` call."""
+    total: Measurement | None = None
+    for start in range(0, episodes, CHUNK_EPISODES):
+        if stop.is_set():
+            return None
+        part = measure(env_factory=lambda h: make_env(cfg.env, max_cycles=h), policy=policy.greedy,
+                       q_fn=partial(critic_values, state), gamma=cfg.algo.gamma, horizon=cfg.env.max_cycles,
+                       episodes=min(CHUNK_EPISODES, episodes - start), seed=seed + start)
+        if total is None:
+            total = part
+        else:
+            total.episodes.extend(part.episodes)
+    return total
+
+
+def episode_trace(e: EpisodeTrace) -> dict[str, Any]:
+    """One episode as lists: rewards of every step rolled out (past the time limit too), and for the scored
+    steps the Q estimate of each critic view and the true discounted return."""
+    return {"seed": int(e.seed), "rewards": np.asarray(e.rewards, np.float64).tolist(),
+            "q": {view: np.asarray(v, np.float64).tolist() for view, v in e.q.items()},
+            "true_return": np.asarray(e.returns, np.float64).tolist(), "horizon": int(len(e.returns)),
+            "terminated_at": None if e.terminated_at is None else int(e.terminated_at)}
+
+
+def eval_result(m: Measurement, version: int, seed: int, view: str, gamma: float, trace: bool,
+                note: str = "") -> dict[str, Any]:
+    """The EvalReply result for a measurement: only plain Python ints, floats, strings, lists and maps."""
+    summary = m.summary()
+    out: dict[str, Any] = {
+        "policy_version": int(version), "episodes": int(summary["episodes"]), "seed": int(seed),
+        "view": view, "gamma": float(gamma), "horizon": int(m.horizon),
+        "reward_per_agent": {a: float(r) for a, r in summary["reward_per_agent"].items()},
+        "reward_per_team": {t: float(r) for t, r in summary["reward_per_team"].items()},
+        "q": {v: {a: {k: float(x) for k, x in fig.items()} for a, fig in per.items()}
+              for v, per in summary["q"].items()},
+    }
+    if note:
+        out["note"] = note
+    if trace:
+        out["trace"] = [episode_trace(e) for e in m.episodes]
+    return out
+
+
+def check_request(req: EvalRequest) -> EvalRequest:
+    if req.trace and req.episodes > MAX_TRACE_EPISODES:
+        raise ValueError(f"eval.episodes: {req.episodes} > {MAX_TRACE_EPISODES} with trace=true")
+    return req
+
+
+# --- the service -----------------------------------------------------------------------------------
+
+
+class Evaluator:
+    def __init__(self, host: ServiceHost, cfg: RunConfig) -> None:
+        torch.set_num_threads(cfg.train.torch_threads)
+        env = make_env(cfg.env)
+        self.spec = env.spec
+        env.close()
+        self.host, self.cfg = host, cfg
+        self.state = make_learner(self.spec, cfg.algo, cfg.seed)
+        self.policy = Policy(self.state.actor, self.spec, cfg.explore, np.random.default_rng(cfg.seed))
+        self.view = primary_view(cfg)
+        self.actor_shapes = actor_shapes(self.state.actor)
+        self.all_shapes = {**self.actor_shapes, **critic_shapes(self.state.critic)}
+        self.lock = threading.Lock()
+        self.queries: queue.Queue[tuple[zenoh.Query, EvalRequest]] = queue.Queue(maxsize=MAX_QUEUED)
+        self.seen = 0  # newest version announced on the weights key
+        self.loaded = 0  # version of the networks in self.state (0: the initial random ones)
+        self.measured = 0  # newest version measured periodically
+        self.evaluations = self.answered = 0
+        self.last_measure = -math.inf
+        self.next_fetch = 0.0
+        self.last_rmse: dict[str, float] = {}
+        self.fetch_error = ""
+
+    # --- Zenoh threads ------------------------------------------------------------------------------
+    def on_weights(self, sample: zenoh.Sample) -> None:
+        w = decode_weights(sample.payload.to_bytes(), self.actor_shapes)
+        with self.lock:
+            self.seen = max(self.seen, w.version)
+
+    def on_eval(self, query: zenoh.Query) -> None:
+        req = check_request(decode_eval_request(query.parameters))
+        try:
+            self.queries.put_nowait((query, req))
+        except queue.Full:
+            raise ValueError(f"evaluator busy: {MAX_QUEUED} evaluations queued, retry later") from None
+
+    # --- weights ------------------------------------------------------------------------------------
+    def newest_seen(self) -> int:
+        with self.lock:
+            return self.seen
+
+    def refresh(self) -> bool:
+        """Fetch actor and critic from the learner when a newer version was announced (or none is loaded yet),
+        retrying a failed fetch after FETCH_RETRY_S; True when new networks were loaded."""
+        wanted = self.loaded == 0 or self.newest_seen() > self.loaded
+        if not wanted or time.monotonic() < self.next_fetch:
+            return False
+        try:
+            payload = query_one(self.host.session, self.host.keys.weights_latest, "part=all", timeout=FETCH_TIMEOUT_S)
+            w = decode_weights(payload, self.all_shapes)
+        except QueryError as exc:
+            return self._fetch_failed(exc.reason)
+        except ValueError as exc:
+            self.host.reject(f"{self.host.keys.weights_latest}: {exc}")
+            return self._fetch_failed(str(exc))
+        self.host.count("messages_in")
+        if w.version <= self.loaded:
+            return self._fetch_failed(f"latest is version {w.version}, not newer than {self.loaded}")
+        self.fetch_error = ""
+        load_actor(self.state.actor, w)
+        load_critic(self.state.critic, w)
+        self.loaded = w.version
+        with self.lock:
+            self.seen = max(self.seen, w.version)
+        log.info("loaded policy version %d", w.version)
+        return True
+
+    def _fetch_failed(self, reason: str) -> bool:
+        self.fetch_error = f"learner weights: {reason}"[:300]
+        self.next_fetch = time.monotonic() + FETCH_RETRY_S
+        return False
+
+    # --- periodic measurement -----------------------------------------------------------------------
+    def due(self) -> bool:
+        fresh = self.newest_seen() > self.measured
+        return fresh and time.monotonic() - self.last_measure >= self.cfg.cluster.eval_every_s
+
+    def periodic(self, rec: Any, metrics: MetricsWriter) -> None:
+        self.last_measure = time.monotonic()
+        self.refresh()
+        if self.loaded <= self.measured:
+            return
+        m = measure_chunked(self.state, self.policy, self.cfg, self.cfg.cluster.eval_episodes,
+                            EVAL_SEED_BASE + self.evaluations * 1000, self.host.stop)
+        if m is None:
+            return
+        summary = m.summary()
+        self.measured = self.loaded
+        self.evaluations += 1
+        self.last_rmse = {a: f["rmse"] for a, f in summary["q"][self.view].items()}
+        log_scalars(rec, self.loaded, eval_scalars(summary, self.view), timeline="step")
+        metrics.write("eval", self.loaded, policy_version=self.loaded, view=self.view, rmse=self.last_rmse,
+                      **summary)
+        log.info("policy version %d: RMSE %s", self.loaded, {a: round(r, 3) for a, r in self.last_rmse.items()})
+
+    # --- queries ------------------------------------------------------------------------------------
+    def serve(self, timeout: float) -> None:
+        """Answer queued evaluation queries (waiting up to `timeout` for the first)."""
+        for _ in range(MAX_QUEUED):
+            try:
+                query, req = self.queries.get(timeout=timeout)
+            except queue.Empty:
+                return
+            timeout = 0.0
+            self.answer(query, req)
+
+    def answer(self, query: zenoh.Query, req: EvalRequest) -> None:
+        try:
+            self.refresh()
+            m = measure_chunked(self.state, self.policy, self.cfg, req.episodes, req.seed, self.host.stop)
+            if m is None:
+                reply_error(query, "evaluator stopping")
+                return
+            note = "" if self.loaded else RANDOM_NOTE
+            result = eval_result(m, self.loaded, req.seed, self.view, self.cfg.algo.gamma, req.trace, note)
+            query.reply(query.key_expr, encode_eval_reply(EvalReply(result)))
+            self.answered += 1
+            self.host.count("messages_out")
+        except Exception as exc:  # a bug must not kill the service; the caller gets the reason
+            log.exception("evaluation query failed")
+            self.host.reject(f"{query.key_expr}: internal error {type(exc).__name__}: {exc}")
+            reply_error(query, f"internal error: {exc}")
+        finally:
+            query.drop()
+
+    def refuse_pending(self, reason: str) -> None:
+        for _ in range(MAX_QUEUED):
+            try:
+                query, _ = self.queries.get_nowait()
+            except queue.Empty:
+                return
+            reply_error(query, reason)
+            query.drop()
+
+    def status(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"policy_version": self.loaded, "policy_version_seen": self.newest_seen(),
+                               "policy_version_measured": self.measured, "evaluations": self.evaluations,
+                               "queries_answered": self.answered, "queries_queued": self.queries.qsize(),
+                               "view": self.view,
+                               "waiting_for": self.fetch_error or ("learner weights" if not self.loaded else "")}
+        out.update({f"rmse_{a}"[:64]: r for a, r in self.last_rmse.items()})
+        return out
+
+
+def main(cfg: RunConfig, instance: str = "0") -> int:
+    with ServiceHost("evaluator", instance, cfg) as host:
+        ev = Evaluator(host, cfg)
+        host.status_provider = ev.status
+        host.declare_subscriber(host.keys.weights, ev.on_weights)
+        host.declare_queryable(host.keys.evaluator_eval, ev.on_eval)
+        ev.refresh()  # a late joiner starts from the learner's current weights
+        rec = open_recording(host.run_dir / "evaluator.rrd", cfg.run_id, ev.spec.agents, tuple(ev.spec.teams))
+        metrics = MetricsWriter(host.run_dir / "evaluator_metrics.jsonl")
+        try:
+            while not host.stop.is_set():
+                ev.serve(timeout=0.1)
+                if ev.due():
+                    ev.periodic(rec, metrics)
+        finally:
+            ev.refuse_pending("evaluator stopping")
+            metrics.close()
+            rec.flush()
+            rec.disconnect()
+    return 0
+
+
+def run_from_args(argv: list[str] | None = None) -> int:
+    """`python -m services.evaluator --config FILE [--set k=v] [--instance I]`."""
+    from services.runner import module_main
+
+    return module_main("evaluator", argv)
