@@ -179,7 +179,7 @@ def _actor_step(state: LearnerState, batch: Batch) -> dict[str, float]:
     fresh = gumbel_straight_through(logits, state.spec, cfg.gumbel_tau, state.generator)
     state.critic.requires_grad_(False)
     try:
-        q = state.critic(joint_state(batch.obs), policy_joint_actions(state, batch, fresh))[0]  # Q_1: [n, B]
+        q = state.critic(joint_state(batch.obs), policy_joint_actions(state, batch, fresh), critics=1)[0]  # Q_1
     finally:
         state.critic.requires_grad_(True)
     w = batch.weights if cfg.actor_uses_is_weights else torch.ones_like(batch.weights)

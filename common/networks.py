@@ -33,8 +33,11 @@ class StackedLinear(nn.Module):
         self.weight = nn.Parameter(torch.empty(groups, fan_in, fan_out).uniform_(-bound, bound))
         self.bias = nn.Parameter(torch.empty(groups, 1, fan_out).uniform_(-bound, bound))
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.baddbmm(self.bias, x, self.weight)
+    def forward(self, x: torch.Tensor, upto: int | None = None) -> torch.Tensor:
+        """All members, or only the first `upto` of them (e.g. the first of two twin critics)."""
+        if upto is None:
+            return torch.baddbmm(self.bias, x, self.weight)
+        return torch.baddbmm(self.bias[:upto], x, self.weight[:upto])
 
     def forward_member(self, g: int, x: torch.Tensor) -> torch.Tensor:
         return torch.addmm(self.bias[g], x, self.weight[g])
@@ -47,9 +50,9 @@ class StackedMLP(nn.Module):
         super().__init__()
         self.layers = nn.ModuleList(StackedLinear(groups, a, b) for a, b in zip(sizes[:-1], sizes[1:], strict=True))
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, upto: int | None = None) -> torch.Tensor:
         for i, layer in enumerate(self.layers):
-            x = layer(x)
+            x = layer(x, upto)
             if i < len(self.layers) - 1:
                 x = torch.relu(x)
         return x
@@ -98,19 +101,23 @@ class StackedCritic(nn.Module):
             own[i, i * spec.action_dim : (i + 1) * spec.action_dim] = 1.0
         self.register_buffer("own_mask", own, persistent=False)
 
-    def _tile(self, x: torch.Tensor) -> torch.Tensor:
-        """[n_agents, B, D] -> [n_critics * n_agents, B, D] (critic-major order)."""
-        return x.repeat(self.n_critics, 1, 1)
+    @staticmethod
+    def _tile(x: torch.Tensor, critics: int) -> torch.Tensor:
+        """[n_agents, B, D] -> [critics * n_agents, B, D] (critic-major order)."""
+        return x if critics == 1 else x.repeat(critics, 1, 1)
 
-    def forward(self, state: torch.Tensor, joint_act: torch.Tensor) -> torch.Tensor:
+    def forward(self, state: torch.Tensor, joint_act: torch.Tensor, critics: int | None = None) -> torch.Tensor:
+        """Q [critics, n_agents, B]; `critics=1` evaluates only the first twin (the actor loss needs only Q_1)."""
+        c = self.n_critics if critics is None else critics
         n, batch = self.spec.n_agents, state.shape[0]
+        upto = None if c == self.n_critics else c * n
         if not self.dueling:
             x = torch.cat([state.unsqueeze(0).expand(n, -1, -1), joint_act], dim=-1)
-            return self.q_net(self._tile(x)).view(self.n_critics, n, batch)
-        value, adv = self.value_and_advantages(state, joint_act)
-        own = self._tile(self.own_action(joint_act))  # [G, B, action_dim]
+            return self.q_net(self._tile(x, c), upto).view(c, n, batch)
+        value, adv = self.value_and_advantages(state, joint_act, c)
+        own = self._tile(self.own_action(joint_act), c)  # [G, B, action_dim]
         q = value.squeeze(-1) + (adv * own).sum(-1) - self._field_max_sum(adv)
-        return q.view(self.n_critics, n, batch)
+        return q.view(c, n, batch)
 
     def forward_member(self, c: int, i: int, state: torch.Tensor, joint_i: torch.Tensor) -> torch.Tensor:
         """Critic c of agent i alone (the per-agent-loop baseline): state [B, S], joint_i [B, n*A] -> [B]."""
@@ -122,13 +129,16 @@ class StackedCritic(nn.Module):
         own = joint_i[:, i * a : (i + 1) * a]
         return self.v_head.forward_member(g, h).squeeze(-1) + (adv * own).sum(-1) - self._field_max_sum(adv)
 
-    def value_and_advantages(self, state: torch.Tensor, joint_act: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    def value_and_advantages(self, state: torch.Tensor, joint_act: torch.Tensor,
+                             critics: int | None = None) -> tuple[torch.Tensor, ...]:
         """Dueling parts: V [G, B, 1] and A for every own alternative [G, B, action_dim]."""
-        n = self.spec.n_agents
-        h = self.trunk(state.unsqueeze(0).expand(self.n_critics * n, -1, -1))
+        c = self.n_critics if critics is None else critics
+        g = c * self.spec.n_agents
+        upto = None if c == self.n_critics else g
+        h = self.trunk(state.unsqueeze(0).expand(g, -1, -1).contiguous(), upto)
         others = joint_act * (1.0 - self.own_mask.unsqueeze(1))  # agent i's own slot zeroed
-        adv = self.a_head(torch.cat([h, self._tile(others)], dim=-1))
-        return self.v_head(h), adv
+        adv = self.a_head(torch.cat([h, self._tile(others, c)], dim=-1), upto)
+        return self.v_head(h, upto), adv
 
     def own_action(self, joint_act: torch.Tensor) -> torch.Tensor:
         """Agent i's own one-hot slice of joint_act[i]: [n_agents, B, action_dim]."""

@@ -178,6 +178,7 @@ def test_member_forward_matches_the_batched_forward(dueling: bool) -> None:
     state = joint_state(batch.obs)
     joint = torch.rand(SPEC.n_agents, 8, SPEC.n_agents * SPEC.action_dim)
     q = critic(state, joint)
+    torch.testing.assert_close(critic(state, joint, critics=1), q[:1])  # Q_1 alone, as the actor loss uses it
     for c in range(2):
         for i in range(SPEC.n_agents):
             torch.testing.assert_close(critic.forward_member(c, i, state, joint[i]), q[c, i])
