@@ -57,6 +57,7 @@ class EpisodeTrace:
     returns: np.ndarray  # [horizon', n] G_t for scored steps
     q: dict[str, np.ndarray]  # view -> [horizon', n]
     terminated_at: int | None
+    task_completed: bool | None = None  # MACCSP's D_i (Eq. 39) within the horizon; None for envs without it
 
 
 @dataclass
@@ -85,33 +86,41 @@ class Measurement:
 
     def summary(self) -> dict:
         views = sorted(self.episodes[0].q) if self.episodes else []
-        rewards = self.episode_rewards().mean(0) if self.episodes else np.zeros(len(self.agents))
+        per_agent = self.episode_rewards().mean(0) if self.episodes else np.zeros(len(self.agents))
+        flags = [e.task_completed for e in self.episodes if e.task_completed is not None]
+        extra = {"task_completion": float(np.mean(flags))} if flags else {}
         return {
+            **extra,
             "episodes": len(self.episodes),
-            "reward_per_agent": {a: float(r) for a, r in zip(self.agents, rewards, strict=True)},
+            "reward_per_agent": {a: float(r) for a, r in zip(self.agents, per_agent, strict=True)},
             "reward_per_team": self.team_rewards() if self.episodes else {},
             "q": {view: self.per_agent(view) for view in views},
         }
 
 
-def rollout(env: StackedEnv, policy: PolicyFn, seed: int, steps: int) -> tuple[np.ndarray, ...]:
-    """Greedy rollout of up to `steps` steps: obs [T,n,O], act [T,n,F], rew [T,n], terminal index or None."""
+def rollout(env: StackedEnv, policy: PolicyFn, seed: int, steps: int, horizon: int | None = None
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int | None, bool | None]:
+    """Greedy rollout of up to `steps` steps: obs [T,n,O], act [T,n,F], rew [T,n], terminal index or None,
+    and the env's `task_completed` info at the last step within `horizon` (None if the env has no such info)."""
     obs = env.reset(seed=seed)
     obs_l, act_l, rew_l = [], [], []
-    terminated_at = None
+    terminated_at, completed = None, None
+    horizon = steps if horizon is None else horizon
     for t in range(steps):
         act = policy(obs)
         step = env.step(act)
         obs_l.append(obs)
         act_l.append(act)
         rew_l.append(step.rew)
+        if t < horizon and "task_completed" in step.info:
+            completed = bool(step.info["task_completed"])
         obs = step.obs
         if step.terminated.any():
             terminated_at = t
             break
         if step.truncated.any():
             break
-    return np.stack(obs_l), np.stack(act_l), np.stack(rew_l), terminated_at
+    return np.stack(obs_l), np.stack(act_l), np.stack(rew_l), terminated_at, completed
 
 
 def measure(env_factory: Callable[[int], StackedEnv], policy: PolicyFn, q_fn: QFn, gamma: float,
@@ -123,11 +132,11 @@ def measure(env_factory: Callable[[int], StackedEnv], policy: PolicyFn, q_fn: QF
     try:
         for e in range(episodes):
             ep_seed = seed + e
-            obs, act, rew, terminated_at = rollout(env, policy, ep_seed, total)
+            obs, act, rew, terminated_at, completed = rollout(env, policy, ep_seed, total, horizon)
             returns = discounted_returns(rew, gamma, terminated_at)
             scored = min(horizon, len(rew))
             q = {view: np.asarray(v, np.float64)[:scored] for view, v in q_fn(obs[:scored], act[:scored]).items()}
-            result.episodes.append(EpisodeTrace(ep_seed, rew, returns[:scored], q, terminated_at))
+            result.episodes.append(EpisodeTrace(ep_seed, rew, returns[:scored], q, terminated_at, completed))
     finally:
         env.close()
     return result

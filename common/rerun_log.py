@@ -73,6 +73,8 @@ def eval_scalars(summary: dict, view: str) -> dict[str, float]:
         out[f"eval/bias/{agent}"] = fig["bias"]
     for team, r in summary["reward_per_team"].items():
         out[f"eval_reward/{team}"] = r
+    if "task_completion" in summary:
+        out["eval/task_completion"] = summary["task_completion"]
     return out
 
 

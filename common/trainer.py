@@ -72,6 +72,7 @@ class Trainer:
         self.recent: deque[np.ndarray] = deque(maxlen=100)
         self.pending: list[dict[str, np.ndarray]] = []
         self.last_metrics: dict[str, float] = {}
+        self.last_completed: bool | None = None
         run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / "config.yaml").write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
         self.metrics = MetricsWriter(run_dir / "metrics.jsonl")
@@ -88,7 +89,8 @@ class Trainer:
             self.pending.clear()
 
     def run_episode(self) -> np.ndarray:
-        """Collect one episode, training on schedule; returns each agent's undiscounted episode reward."""
+        """Collect one episode, training on schedule; returns each agent's undiscounted episode reward.
+        The env's `task_completed` info (MACCSP's D_i) of the last step is kept in `self.last_completed`."""
         c = self.counters
         obs = self.env.reset(seed=episode_seed(self.cfg.seed, c.episodes))
         total = np.zeros(self.spec.n_agents)
@@ -99,6 +101,7 @@ class Trainer:
             self._store(obs, act, step)
             total += step.rew
             obs, done = step.obs, step.done
+            self.last_completed = step.info.get("task_completed")
             c.env_steps += 1
             if c.env_steps % self.cfg.train.update_every == 0:
                 self._flush()
@@ -156,8 +159,9 @@ class Trainer:
         c = self.counters
         self.recent.append(rewards)
         teams = self.team_means(rewards)
+        extra = {} if self.last_completed is None else {"task_completed": bool(self.last_completed)}
         self.metrics.write("episode", c.env_steps, episode=c.episodes, reward_per_team=teams,
-                           reward_per_agent=dict(zip(self.spec.agents, rewards.tolist(), strict=True)))
+                           reward_per_agent=dict(zip(self.spec.agents, rewards.tolist(), strict=True)), **extra)
         if c.episodes % self.cfg.train.log_every_episodes == 0:
             self.metrics.write("train", c.env_steps, **self.last_metrics)
             if self.rec is not None:

@@ -1,0 +1,2 @@
+# permad3 on maccsp; see _env.yaml and ../algos/permad3.yaml
+extends: [../algos/permad3.yaml, _env.yaml]
