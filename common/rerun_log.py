@@ -29,7 +29,8 @@ def blueprint(agents: tuple[str, ...], teams: tuple[str, ...]) -> rrb.Blueprint:
     """Q estimate and true return in one view per agent, plus rewards per team and the RMSE."""
     per_agent = [rrb.TimeSeriesView(origin=f"/eval/{a}", name=f"{a}: Q estimate vs true return") for a in agents]
     others = [
-        rrb.TimeSeriesView(origin="/reward", name="episode reward per team"),
+        rrb.TimeSeriesView(origin="/reward", name="episode reward per team (training)"),
+        rrb.TimeSeriesView(origin="/eval_reward", name="greedy evaluation reward per team"),
         rrb.TimeSeriesView(origin="/eval/rmse", name="Q RMSE per agent"),
         rrb.TimeSeriesView(origin="/losses", name="losses"),
     ]
