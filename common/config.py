@@ -132,6 +132,21 @@ class ClusterConfig:
     eval_episodes: int = 5
     status_every_s: float = 5.0
     """How often each service logs its counters to its Rerun recording."""
+    allow_remote: bool = False
+    """Allow a non-loopback `router` (listen on the router, connect elsewhere): multi-host only, see deploy/."""
+    tls_ca: str = ""
+    """CA certificate (PEM) that signed the router's and the services' certificates; set with a tls/ router."""
+    tls_cert: str = ""
+    """This process's certificate (PEM): the router's server cert, or the client cert a service presents.
+    `{service}` and `{instance}` are replaced, e.g. "certs/{service}.crt" (the CN names the role, deploy/)."""
+    tls_key: str = ""
+    """Private key (PEM, PKCS#8) of `tls_cert`; same placeholders."""
+    mtls: bool = False
+    """Mutual TLS: the router refuses clients without a certificate signed by `tls_ca`."""
+    acl_file: str = ""
+    """Router only: JSON5 file whose `access_control` object is applied (deploy/zenoh/acl.json5)."""
+    zenoh_extra: dict[str, Any] = field(default_factory=dict)
+    """Further zenoh config paths and JSON values for every session (not mode/listen/connect)."""
 
 
 @dataclass(frozen=True)
@@ -157,9 +172,11 @@ _CHOICES = {
     "replay.kind": ("uniform", "per", "clustered"),
     "explore.kind": ("epsilon", "gumbel"),
 }
-_POSITIVE = ("cluster.exp_batch", "cluster.max_unacked", "cluster.weights_every", "cluster.prefetch",
-             "cluster.eval_episodes", "cluster.checkpoint_every_updates", "algo.policy_delay", "algo.hidden", "algo.batch_size", "replay.capacity", "replay.n_strata",
-             "replay.recluster_every", "train.update_every", "train.eval_episodes", "train.torch_threads")
+_POSITIVE = (
+    "cluster.exp_batch", "cluster.max_unacked", "cluster.weights_every", "cluster.prefetch", "cluster.eval_episodes",
+    "cluster.checkpoint_every_updates", "algo.policy_delay", "algo.hidden", "algo.batch_size", "replay.capacity",
+    "replay.n_strata", "replay.recluster_every", "train.update_every", "train.eval_episodes", "train.torch_threads",
+)
 _UNIT = ("algo.gamma", "algo.tau", "explore.noise", "replay.alpha", "replay.beta_start", "replay.beta_end")
 
 
