@@ -82,7 +82,8 @@ def test_corridor_stays_outside_every_disc() -> None:
     assert path is not None
     assert np.linalg.norm(path[0] - np.array([-38.0, 0.0])) < 1.0
     assert np.linalg.norm(path[-1] - np.array([30.0, 0.0])) <= 4.0
-    seg = np.concatenate([a + np.linspace(0, 1, 50)[:, None] * (b - a) for a, b in zip(path[:-1], path[1:])])
+    frac = np.linspace(0, 1, 50)[:, None]
+    seg = np.concatenate([a + frac * (b - a) for a, b in zip(path[:-1], path[1:], strict=True)])
     d = np.linalg.norm(seg[:, None, :] - WALL_XY[None], axis=2)
     assert np.all(d > r[None, :])
     assert t.corridor(np.array([10.0, 9.0, 10.0])) is None

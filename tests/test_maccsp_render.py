@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 import rerun as rr
 from rerun.chunk import RrdReader
 
@@ -32,7 +33,8 @@ def test_rgb_array_frame() -> None:
     # the open corridor is drawn in green
     green = (last[..., 1] > 200) & (last[..., 0] < 100) & (last[..., 2] < 120)
     assert green.sum() > 100
-    assert parallel_env().render() is None  # no render_mode: warn, draw nothing
+    with pytest.warns(UserWarning, match="render_mode"):
+        assert parallel_env().render() is None  # no render_mode: warn, draw nothing
 
 
 def test_jammed_discs_shrink_in_the_picture() -> None:

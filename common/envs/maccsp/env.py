@@ -17,7 +17,7 @@ from pettingzoo import ParallelEnv
 
 from common.envs.maccsp.actions import action_space, decode_table, field_sizes, noop_fields
 from common.envs.maccsp.config import MaccspConfig
-from common.envs.maccsp.observation import ObsBuilder, build_state, state_layout
+from common.envs.maccsp.observation import ObsBuilder, StateBuilder, state_layout
 from common.envs.maccsp.pathfind import PathTester
 from common.envs.maccsp.rewards import reward_terms
 from common.envs.maccsp.scene import Scene, draw_scene
@@ -58,7 +58,9 @@ class MaccspEnv(ParallelEnv):
         self.path = PathTester(cfg.map_width_km, cfg.map_height_km, cfg.grid_cell_km, cfg.path_margin_km,
                                cfg.pilot_start_km, cfg.target_km, cfg.strike_radius_km, cfg.path_cert_slack_km)
         self._rng = np.random.default_rng()
-        self._range_norm = max(cfg.radar_range_km) * (1.0 + cfg.range_jitter_frac)
+        self._state = StateBuilder(n, m, cfg.map_width_km, cfg.map_height_km,
+                                   (cfg.band_edges_ghz[0], cfg.band_edges_ghz[-1]),
+                                   max(cfg.radar_range_km) * (1.0 + cfg.range_jitter_frac))
         self._target = np.asarray(cfg.target_km, np.float64)
         self._target_z = complex(*cfg.target_km)
         self.sim: SimState | None = None  # the live episode state (read by render, rerun, scripted policy)
@@ -103,7 +105,7 @@ class MaccspEnv(ParallelEnv):
         terms = reward_terms(cfg, s, ev, np.abs(pair), np.abs(to_target), s.path_open and not was_completed)
         reward = (terms.sum(axis=1) * cfg.reward_scale).tolist()
         term, trunc, over = self._episode_end(ev.live, s)
-        obs = self._obs.build(s, ev.z, to_target, pair)
+        obs = self._obs.build(s, to_target, pair, ev.rel)
         infos = self._infos(terms)
         if len(stepping) == self._n:  # nobody left yet: zip in agent order
             agents = self.possible_agents
@@ -135,11 +137,8 @@ class MaccspEnv(ParallelEnv):
         return term, trunc, over
 
     def state(self) -> np.ndarray:
-        s, cfg = self._require_sim(), self.config
-        return build_state(target_xy=self._target, radar_xy=s.scene.radar_xy, radar_freq=s.scene.radar_freq,
-                           freq_span=(cfg.band_edges_ghz[0], cfg.band_edges_ghz[-1]), r_now=s.r_now,
-                           range_norm=self._range_norm, located=s.located, xy=s.xy, heading=s.heading,
-                           life=s.life, half=self._obs.half, time_frac=s.steps / max(self.max_cycles, 1))
+        s = self._require_sim()
+        return self._state.build(s, self._target, s.steps / max(self.max_cycles, 1))
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
@@ -186,7 +185,7 @@ class MaccspEnv(ParallelEnv):
     def _observations(self) -> np.ndarray:
         s = self._require_sim()
         z = as_complex(s.xy)
-        return self._obs.build(s, z, self._target_z - z, z[None, :] - z[:, None])
+        return self._obs.build(s, self._target_z - z, z[None, :] - z[:, None], z[:, None] - s.rz[None, :])
 
     def _infos(self, terms: np.ndarray) -> dict[str, dict[str, Any]]:
         s = self._require_sim()

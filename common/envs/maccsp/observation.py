@@ -59,6 +59,7 @@ class ObsBuilder:
         self.n, self.m = n, m
         self.half = np.array([0.5 * width, 0.5 * height])
         self.size = np.array([width, height])
+        self.neg_inv_size = -1.0 / self.size  # radar - UAV = -rel
         self.v_max = v_max
         self.others = np.array([[j for j in range(n) if j != i] for i in range(n)], np.int64).reshape(n, n - 1)
         self.rows = np.arange(n)[:, None]
@@ -81,11 +82,11 @@ class ObsBuilder:
             self._radar_static = t
         return self._radar_static
 
-    def build(self, s: SimState, z: np.ndarray, to_target: np.ndarray, pair: np.ndarray) -> np.ndarray:
+    def build(self, s: SimState, to_target: np.ndarray, pair: np.ndarray, rel: np.ndarray) -> np.ndarray:
         """(n, dim) float32 observations of state `s`.
 
-        z (n,) complex UAV positions, to_target (n,) complex target - z, pair (n, n) complex z_j - z_i
-        (the env computes the last two once for rewards and observations).
+        Complex km: to_target (n,) target - UAV, pair (n, n) UAV j - UAV i, rel (n, m) UAV - radar (shared
+        with the reward and the simulator, which need them too).
         """
         n, m = self.n, self.m
         own = np.empty((n, 16))
@@ -100,8 +101,7 @@ class ObsBuilder:
         located = s.located
         rad = np.empty((n, m, 6))
         rad[:] = self._radar_template(located, s.scene.radar_band)
-        rel = (s.rz[None, :] - z[:, None]).view(np.float64).reshape(n, m, 2) / self.size
-        rad[:, :, 1:3] = rel * located[None, :, None]
+        rad[:, :, 1:3] = rel.view(np.float64).reshape(n, m, 2) * (located[None, :, None] * self.neg_inv_size)
         if n == 1:
             return np.concatenate([own, rad.reshape(n, -1)], axis=1, dtype=np.float32)
         mates = np.empty((n, n - 1, 3))
@@ -110,21 +110,36 @@ class ObsBuilder:
         return np.concatenate([own, mates.reshape(n, -1), rad.reshape(n, -1)], axis=1, dtype=np.float32)
 
 
-def build_state(*, target_xy: np.ndarray, radar_xy: np.ndarray, radar_freq: np.ndarray,
-                freq_span: tuple[float, float], r_now: np.ndarray, range_norm: float,
-                located: np.ndarray, xy: np.ndarray, heading: np.ndarray, life: np.ndarray,
-                half: np.ndarray, time_frac: float) -> np.ndarray:
-    """Flat float32 global state (layout in the module docstring)."""
-    lo, hi = np.log(freq_span[0]), np.log(freq_span[1])
-    parts = [
-        np.asarray(target_xy) / half,
-        (radar_xy / half).ravel(),
-        (np.log(radar_freq) - lo) / (hi - lo),
-        r_now / range_norm,
-        located.astype(np.float64),
-        (xy / half).ravel(),
-        np.stack([np.cos(heading), np.sin(heading)], axis=1).ravel(),
-        life,
-        np.array([min(time_frac, 1.0)]),
-    ]
-    return np.clip(np.concatenate(parts), -1.0, 1.0).astype(np.float32)
+class StateBuilder:
+    """Global state (Table 9 + the swarm); the per-episode part (target, radar sites and frequencies) is
+    computed once per scene, so a call costs a few array ops."""
+
+    def __init__(self, n: int, m: int, width: float, height: float, freq_span: tuple[float, float],
+                 range_norm: float) -> None:
+        self.n, self.m = n, m
+        self.half = np.array([0.5 * width, 0.5 * height])
+        self.lo, self.hi = np.log(freq_span[0]), np.log(freq_span[1])
+        self.range_norm = range_norm
+        self.dim = state_layout(n, m)["total"].stop
+        self._scene: object = None  # the scene the static part was built for (held, so `is` is safe)
+        self._static = np.zeros(0)
+
+    def build(self, s: SimState, target_xy: np.ndarray, time_frac: float) -> np.ndarray:
+        """(dim,) float32 state of `s`, layout in the module docstring; every entry in [-1, 1]."""
+        if s.scene is not self._scene:
+            self._scene = s.scene
+            self._static = np.concatenate([np.asarray(target_xy) / self.half, (s.scene.radar_xy / self.half).ravel(),
+                                           (np.log(s.scene.radar_freq) - self.lo) / (self.hi - self.lo)])
+        n, m = self.n, self.m
+        out = np.empty(self.dim, np.float32)
+        k = self._static.shape[0]
+        out[:k] = self._static
+        out[k: k + m] = s.r_now / self.range_norm
+        out[k + m: k + 2 * m] = s.located
+        k += 2 * m
+        out[k: k + 2 * n] = (s.xy / self.half).ravel()
+        out[k + 2 * n: k + 4 * n: 2] = np.cos(s.heading)
+        out[k + 2 * n + 1: k + 4 * n: 2] = np.sin(s.heading)
+        out[k + 4 * n: k + 5 * n] = s.life
+        out[-1] = min(time_frac, 1.0)
+        return out

@@ -13,7 +13,8 @@ while every radar that covers a cell on the border of the pilot's reachable regi
 large as it needs to be to keep covering that cell; "open" holds while every radar stays smaller than its
 distance to one found chain. Only when the certificate breaks is the grid searched again, and a blocked
 answer is first sought at radii shrunk by `slack_km`, so that its certificate has room to spare while
-jamming shrinks the discs step by step.
+jamming shrinks the discs step by step (the slack halves each time that first search finds the path open,
+and is restored once it succeeds again).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ try:  # optional fast path: connected-component labelling in C
     from scipy.ndimage import label as _label
 except ImportError:  # pragma: no cover - scipy is installed with mpe2
     _label = None
+_CROSS = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], bool)  # 4-connectivity, passed so label skips building it
 
 
 class PathTester:
@@ -48,6 +50,7 @@ class PathTester:
             self.goal[self.cell_of(goal_xy)] = True
         self.dist: np.ndarray = np.zeros((0, self.ny, self.nx))
         self.slack = float(slack_km)
+        self._slack_now = self.slack
         self._cert_block: np.ndarray | None = None
         self._cert_open: np.ndarray | None = None
         self._open_free: np.ndarray | None = None
@@ -64,6 +67,7 @@ class PathTester:
         ry = np.asarray(radar_xy, np.float64)[:, 1, None, None]
         self.dist = np.sqrt((self.cx[None] - rx) ** 2 + (self.cy[None] - ry) ** 2)  # (m, ny, nx)
         self._cert_block = self._cert_open = self._open_free = None
+        self._slack_now = self.slack
 
     def free(self, r_now: np.ndarray) -> np.ndarray:
         """(ny, nx) bool occupancy: True where no radar's disc (plus margin) covers the cell centre."""
@@ -85,13 +89,15 @@ class PathTester:
         """Search at r - slack first: blocked there means blocked here too (smaller discs, more free cells),
         and the certificate from that search survives until some radar shrinks by about the slack."""
         self._cert_block = self._cert_open = self._open_free = None
-        if self.slack > 0.0:
-            r_lo = np.maximum(r - self.slack, 0.0)
+        if self._slack_now >= 0.1 * self.slack > 0.0:
+            r_lo = np.maximum(r - self._slack_now, 0.0)
             self.searches += 1
             reach = start_component(self.free(r_lo), self.start)
             if not np.count_nonzero(reach & self.goal):
                 self._cert_block = self._blocked_certificate(reach, r_lo)
+                self._slack_now = self.slack
                 return False
+            self._slack_now *= 0.5  # close to opening: try less slack next time, then none
         self.searches += 1
         free = self.free(r)
         reach = start_component(free, self.start)
@@ -143,7 +149,7 @@ def start_component(free: np.ndarray, start: tuple[int, int]) -> np.ndarray:
         return np.zeros_like(free)
     if _label is None:
         return flood(free, start, np.zeros_like(free))[0]
-    labels, _ = _label(free)
+    labels, _ = _label(free, _CROSS)
     return labels == labels[start]
 
 

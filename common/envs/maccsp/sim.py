@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from common.envs.maccsp import models
-from common.envs.maccsp.actions import BACKWARD, HOVER, LEFT, RIGHT, noop_fields
+from common.envs.maccsp.actions import BACKWARD, HOVER, LEFT, RIGHT, decode_table, field_sizes, noop_fields
 from common.envs.maccsp.config import MaccspConfig
 from common.envs.maccsp.scene import Scene
 
@@ -70,6 +70,7 @@ class StepEvents:
     """What happened in one step, for rewards and infos (arrays over UAVs)."""
 
     z: np.ndarray  # (n,) complex UAV positions after the step (a view of SimState.xy)
+    rel: np.ndarray  # (n, m) complex UAV - radar position after the step
     live: np.ndarray  # (n,) alive at the start of the step
     all_live: bool  # every UAV alive at the start of the step
     n_detected: np.ndarray  # (n,) radars that detected the UAV
@@ -78,18 +79,29 @@ class StepEvents:
     jam_effective: np.ndarray  # (n,) bool
 
 
+def flight_table(cfg: MaccspConfig) -> np.ndarray:
+    """(n_actions, 4) per flat action: heading change [rad], step length [km], speed [km/s], flight time used
+    [fraction of full]. Table 8 flight: forward keeps the heading, left/right turn by turn_deg, backward
+    turns 180 deg, then the UAV moves at the chosen speed for dt; hover stays (and uses low-speed flight
+    time). Jamming at intensity k costs jam_cost[k] on top."""
+    f = decode_table(cfg.n_radars)
+    fly, spd, intensity = f[:, 0], f[:, 1], f[:, 3]
+    turn = np.zeros(5)
+    turn[[BACKWARD, LEFT, RIGHT]] = (math.pi, math.radians(cfg.turn_deg), -math.radians(cfg.turn_deg))
+    moving = fly != HOVER
+    speed = np.asarray(cfg.speeds_kmps, np.float64)[spd] * moving
+    used = (np.asarray(cfg.speed_cost)[np.where(moving, spd, 0)] + np.asarray(cfg.jam_cost)[intensity])
+    return np.stack([turn[fly], speed * cfg.dt_s, speed, used * cfg.dt_s / cfg.flight_time_s], axis=1)
+
+
 class Simulator:
     """Config-derived constants (lookup tables, C of Eq. 22, edge SNR of Eq. 25) and the step function."""
 
     def __init__(self, cfg: MaccspConfig) -> None:
         self.cfg = cfg
         n, m = cfg.n_uavs, cfg.n_radars
-        self.speeds = np.asarray(cfg.speeds_kmps, np.float64) * cfg.dt_s  # km per step
-        turn = math.radians(cfg.turn_deg)
-        self.turn = np.zeros(5)
-        self.turn[[BACKWARD, LEFT, RIGHT]] = (math.pi, turn, -turn)
-        self.speed_cost = np.asarray(cfg.speed_cost) * cfg.dt_s / cfg.flight_time_s
-        self.jam_cost = np.asarray(cfg.jam_cost) * cfg.dt_s / cfg.flight_time_s
+        self.radix = np.cumprod((field_sizes(m) + (1,))[::-1])[::-1][1:]  # fields . radix = flat index
+        self.flight = flight_table(cfg)
         self.recon_offsets = np.radians(np.asarray(cfg.recon_offsets_deg))
         self.cos_half = math.cos(math.radians(cfg.recon_half_angle_deg))
         self.c_recon_dt = models.recon_constant(cfg.recon_range_km, cfg.dt_s) * cfg.dt_s
@@ -150,25 +162,24 @@ class Simulator:
         s.detected, s.blocked = det, blocked
         s.t += cfg.dt_s
         s.steps += 1
-        return StepEvents(z=z1, live=live, all_live=all_live, n_detected=n_detected, n_located=n_located,
+        return StepEvents(z=z1, rel=rel, live=live, all_live=all_live, n_detected=n_detected, n_located=n_located,
                           blocked=blocked, jam_effective=eff)
 
     def _fly(self, s: SimState, fields: np.ndarray, z0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Table 8 flight: turn, then move at the chosen speed for dt (hover: stay), clipped to the map.
 
         Returns (z1 complex end positions, unit heading vectors, step lengths [km])."""
-        fly, spd = fields[:, 0], fields[:, 1]
-        s.heading = np.mod(s.heading + self.turn[fly], 2.0 * math.pi)
-        moving = fly != HOVER
-        step_len = self.speeds[spd] * moving
+        row = self.flight.take(fields.dot(self.radix), axis=0)  # (n, 4) per-action lookups, see flight_table
+        s.heading = np.mod(s.heading + row[:, 0], 2.0 * math.pi)
+        step_len = row[:, 1]
         e_head = np.exp(1j * s.heading)
         z1 = z0 + step_len * e_head
         xy1 = z1.view(np.float64).reshape(-1, 2)
         np.minimum(np.maximum(xy1, self.lo, out=xy1), self.hi, out=xy1)
         s.xy = xy1
-        s.speed = step_len / self.cfg.dt_s
+        s.speed = row[:, 2]
         s.recon, s.intensity, s.band, s.target = fields[:, 2], fields[:, 3], fields[:, 4], fields[:, 5]
-        s.life = np.maximum(s.life - self.speed_cost[spd * moving] - self.jam_cost[s.intensity], 0.0)
+        s.life = np.maximum(s.life - row[:, 3], 0.0)
         return z1, e_head, step_len
 
     def _recon(self, s: SimState, z0: np.ndarray, z1: np.ndarray, rz: np.ndarray, rel: np.ndarray,
