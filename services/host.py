@@ -4,7 +4,14 @@ came in and what was refused, clean shutdown on SIGTERM/SIGINT, and its Rerun re
 A service is a thin host: it wires `common/` pieces to Zenoh through a `ServiceHost` and holds no algorithm
 logic. The session is always closed on the way out (a zenoh session with callbacks left open hangs the
 process at exit; api-facts.md), and opening retries until the router answers, so a supervisor may start the
-services in any order and a restarted router is simply waited for.
+services in any order and a restarted router is simply waited for (an open client session reconnects by
+itself once the router is back; its declarations and liveliness token are re-announced).
+
+Membership: every host watches the run's liveliness tokens (`alive/*/*`, with history) and keeps the set of
+live members. `NEEDS` names the peers a service cannot do its job without; while one of them has no live
+token the status field `waiting_for` names it (merged with the service's own reason), so `ecl status` shows
+who waits for whom. `WATCHES` adds the peers it can go on without, reported in `peers_missing`. A missing
+peer never stops a service: it waits (or carries on) and resumes when the token comes back.
 """
 
 from __future__ import annotations
@@ -26,6 +33,16 @@ from common.wire import Status, WireError, encode_status
 from common.zenoh_session import ZenohOpenError, endpoints_from, reply_error, session_config
 
 log = logging.getLogger("ecl")
+NEEDS: dict[str, tuple[str, ...]] = {"learner": ("buffer",), "rollout": ("buffer",)}
+"""Peers (by service name) without which a service cannot work: while none is live, `waiting_for` names it."""
+WATCHES: dict[str, tuple[str, ...]] = {
+    "buffer": ("router",),
+    "learner": ("router", "buffer"),
+    "rollout": ("router", "buffer", "learner"),
+    "evaluator": ("router", "learner"),
+}
+"""Peers reported in `peers_missing` while none is live; a service goes on without them (a worker acts with
+the weights it has, the evaluator answers from the networks it loaded)."""
 
 
 def setup_logging(service: str, instance: str) -> None:
@@ -53,15 +70,26 @@ class ServiceHost:
         self._lock = threading.Lock()
         self.session: zenoh.Session | None = None
         self._declared: list[Any] = []
+        self.needs = NEEDS.get(service, ())
+        self.watches = WATCHES.get(service, ())
+        self.members: set[tuple[str, str]] = set()
 
     # --- lifecycle ----------------------------------------------------------------------------------
     def _config(self) -> zenoh.Config:
-        router = self.cfg.cluster.router
+        """Loopback only unless `cluster.allow_remote`; TLS, access control (router) and `cluster.zenoh_extra`
+        from common.security. A refused setting raises ValueError naming the key (the service exits 2)."""
+        from common.security import check_remote, transport_extra
+
+        cluster = self.cfg.cluster
+        extra = transport_extra(cluster, self.service, self.instance, self.mode)
         if self.mode == "router":
-            ep = endpoints_from(self.service, listen=[router])
-            return session_config("router", listen=ep.listen)
-        ep = endpoints_from(self.service, connect=[router])
-        return session_config(self.mode, listen=ep.listen, connect=ep.connect, allow_remote=False)
+            ep = endpoints_from(self.service, listen=[cluster.router])
+            check_remote(ep.listen, cluster.allow_remote, "router listen endpoint")
+            return session_config("router", listen=ep.listen, allow_remote=cluster.allow_remote, extra=extra)
+        ep = endpoints_from(self.service, connect=[cluster.router])
+        check_remote(ep.connect, cluster.allow_remote)
+        return session_config(self.mode, listen=ep.listen, connect=ep.connect, allow_remote=cluster.allow_remote,
+                              extra=extra)
 
     def _open(self) -> zenoh.Session:
         delay = 0.1
@@ -80,6 +108,8 @@ class ServiceHost:
             signal.signal(sig, lambda *_: self.stop.set())
         self.session = self._open()
         self._declared.append(self.session.liveliness().declare_token(self.keys.alive(self.service, self.instance)))
+        self._declared.append(self.session.liveliness().declare_subscriber(self.keys.alive_of(), self._on_alive,
+                                                                           history=True))
         self.declare_queryable(self.keys.status(self.service, self.instance), self._on_status)
         log.info("up: run %s, session %s", self.cfg.run_id, self.mode)
         return self
@@ -129,6 +159,29 @@ class ServiceHost:
 
         return run
 
+    # --- membership -----------------------------------------------------------------------------------
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        try:
+            member = self.keys.member_of(str(sample.key_expr))
+        except ValueError:
+            return
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.DELETE:
+                self.members.discard(member)
+            else:
+                self.members.add(member)
+
+    def is_live(self, service: str) -> bool:
+        """True when some instance of `service` holds a liveliness token right now."""
+        with self._lock:
+            return any(s == service for s, _ in self.members)
+
+    def missing_peers(self, among: tuple[str, ...] | None = None) -> list[str]:
+        """The services of `among` (default: NEEDS) with no live instance right now."""
+        with self._lock:
+            live = {s for s, _ in self.members}
+        return [s for s in (self.needs if among is None else among) if s not in live]
+
     # --- counters and status ------------------------------------------------------------------------
     def count(self, name: str, by: int = 1) -> None:
         with self._lock:
@@ -145,6 +198,12 @@ class ServiceHost:
             fields = {"service": self.service, "instance": self.instance, "run": self.cfg.run_id,
                       "uptime_s": round(time.monotonic() - self.started, 3), **self.counters}
         fields.update(self.status_provider())
+        reason = str(fields.get("waiting_for") or "")
+        missing = [m for m in self.missing_peers() if not reason.startswith(m)]
+        fields["waiting_for"] = "; ".join([*missing, *([reason] if reason else [])])
+        fields["peers_missing"] = ",".join(self.missing_peers(self.watches))
+        with self._lock:
+            fields["members_live"] = len(self.members)
         return {k: v for k, v in fields.items() if v is None or isinstance(v, int | float | str | bool)}
 
     def _on_status(self, query: zenoh.Query) -> None:

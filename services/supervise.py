@@ -4,7 +4,9 @@
 for router, buffer, learner, evaluator and N rollout workers, starts supervisord (which restarts a crashed
 service), waits until every service's liveliness token is visible, and records the run in runs/CURRENT.
 `down` asks supervisord to stop everything (SIGTERM, then SIGKILL after stopwaitsecs) and waits until its
-pid is gone; checkpoints, metrics, logs and .rrd recordings stay in runs/<run>/.
+pid is gone; checkpoints, metrics, logs and .rrd recordings stay in runs/<run>/. `status` prints
+supervisord's view, then every live member (liveliness tokens) with what it waits for and its counters,
+and names the configured members that hold no token.
 """
 
 from __future__ import annotations
@@ -170,23 +172,46 @@ def down(runs_dir: str = "runs", timeout: float = 60.0) -> int:
     return 0
 
 
+def expected_members(conf: Path) -> list[tuple[str, str]]:
+    """(service, instance) of every program in a rendered supervisord.conf (`rollout-w0` -> rollout/w0)."""
+    out = []
+    for line in conf.read_text().splitlines() if conf.exists() else []:
+        if line.startswith("[program:") and line.endswith("]"):
+            name = line[len("[program:"):-1]
+            service, _, instance = name.partition("-")
+            out.append((service, instance or "0"))
+    return out
+
+
+def member_line(service: str, instance: str, fields: dict) -> str:
+    """One member for `ecl status`: what it waits for (or "ok"), then its counters."""
+    waiting = fields.get("waiting_for")
+    shown = {k: v for k, v in fields.items() if k not in ("service", "instance", "run", "waiting_for")}
+    head = f"waiting for {waiting}" if waiting else "ok"
+    return f"  {service}/{instance}: [{head}] " + ", ".join(f"{k}={v}" for k, v in shown.items())
+
+
 def status(runs_dir: str = "runs") -> int:
     run_dir = current_run(Path(runs_dir))
     cfg = load_config(run_dir / "config.yaml")
-    subprocess.run([_bin("supervisorctl"), "-c", str(run_dir / "supervisord.conf"), "status"], check=False)
+    conf = run_dir / "supervisord.conf"
+    if conf.exists():
+        subprocess.run([_bin("supervisorctl"), "-c", str(conf), "status"], check=False)
+    else:
+        print(f"(no {conf.name}: this run was not started by `ecl up`)")
     keys = Keys(cfg.run_id)
     try:
         with open_session("client", connect=[cfg.cluster.router]) as s:
-            live = alive_members(s, keys.alive_of(), timeout=1.0)
-            print(f"\nlive members of run {cfg.run_id}: {len(live)}")
-            for key in live:
-                service, instance = keys.member_of(key)
+            live = [keys.member_of(k) for k in alive_members(s, keys.alive_of(), timeout=1.0)]
+            absent = [f"{a}/{b}" for a, b in expected_members(conf) if (a, b) not in live]
+            print(f"\nlive members of run {cfg.run_id}: {len(live)}"
+                  + (f"; not live: {', '.join(absent)}" if absent else ""))
+            for service, instance in live:
                 try:
-                    fields = decode_status(query_one(s, keys.status(service, instance), timeout=2.0)).fields
+                    fields = dict(decode_status(query_one(s, keys.status(service, instance), timeout=2.0)).fields)
                 except (QueryError, ValueError) as exc:
                     fields = {"status": f"unavailable ({exc})"}
-                shown = {k: v for k, v in fields.items() if k not in ("service", "instance", "run")}
-                print(f"  {service}/{instance}: " + ", ".join(f"{k}={v}" for k, v in shown.items()))
+                print(member_line(service, instance, fields))
     except ConnectionError as exc:
         print(f"router {cfg.cluster.router} unreachable: {exc}")
         return 1

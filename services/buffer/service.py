@@ -1,21 +1,29 @@
-"""The buffer service: the run's replay table (uniform / PER / cluster-stratified) behind Zenoh.
+"""The buffer service: the run's replay table (uniform / PER / cluster-stratified) behind Zenoh, kept on disk.
 
     ecl buffer --config FILE          (or python -m services.buffer --config FILE)
 
 - subscribes to every worker's experience; each batch is validated against the env spec, de-duplicated by
-  (worker, seq), queued, inserted when the rate limiter allows, then acknowledged (workers resend what stays
-  unacknowledged, so a full table slows the workers down instead of losing data);
+  (worker, seq) against the ledger and the queue, queued, and inserted when the rate limiter allows;
+- a writer thread appends what was inserted to an on-disk segment (persist.py) at most every
+  `SEGMENT_EVERY_S`, and only then acknowledges it: an ack means "durable", so a buffer restarted after a
+  crash holds every batch it ever acknowledged, and workers resend whatever is not acknowledged;
+- answers a restarted worker's query on `exp_ack/<worker>?sent=S` (S: the last seq its previous incarnation
+  sent) with where to continue, writing off the batches lost in that worker's crash window (ledger.py);
 - answers sample queries (`batch_size`, `count`, `beta`) with transitions, slots, generations, probabilities
   and IS weights, or an error reply saying why it cannot sample yet;
 - applies the learner's priority updates (stale generations are ignored by the table).
-The table is not thread-safe and Zenoh callbacks run on their own threads, so one lock guards it.
+On start it rebuilds the table and the ledgers from runs/<run>/buffer/ (docs/reliability.md). The table is
+not thread-safe and Zenoh callbacks run on their own threads, so one lock guards it; the writer holds the
+lock only to cut a segment (and every `STATE_EVERY_S` to copy the sampler state), and reports how long.
 """
 
 from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections import deque
+from typing import Any
 
 import numpy as np
 import zenoh
@@ -29,18 +37,25 @@ from common.wire import (
     ExperienceBatch,
     SampledBatch,
     SampleReply,
+    Status,
     Transitions,
     decode_experience,
     decode_priorities,
     decode_sample_request,
     encode_ack,
     encode_sample_reply,
+    encode_status,
 )
+from common.wire.experience import MAX_SEQ
+from common.wire.validate import param_int, params_dict
+from services.buffer.persist import SEGMENT_EVERY_S, STATE_EVERY_S, Journal, SnapshotStats
 from services.host import ServiceHost
 from services.ledger import WorkerLedger
 
 log = logging.getLogger("ecl")
 FIELDS = ("obs", "act", "rew", "next_obs", "terminated", "truncated")
+MAX_WORKERS_SHOWN = 16
+"""Per-worker ledger fields in the status for at most this many workers (totals cover all)."""
 
 
 def check_pacing(table: Table, cfg: RunConfig) -> None:
@@ -70,9 +85,21 @@ class Buffer:
         self.rng = np.random.default_rng(cfg.seed + 11)
         self.lock = threading.Lock()
         self.pending: deque[ExperienceBatch] = deque()
-        self.ledgers: dict[str, WorkerLedger] = {}
-        self.priority_updates = 0
-        self.priority_rows_applied = 0
+        self.journal = Journal(host.run_dir / "buffer", self.table)
+        self.wake = threading.Event()
+        rec = self.journal.recover()
+        self.ledgers: dict[str, WorkerLedger] = rec.ledgers
+        self.durable: dict[str, tuple[int, tuple[int, ...]]] = {w: x.ack() for w, x in self.ledgers.items()}
+        self.recovery = {"recovered_rows": self.table.size, "recovered_segments": rec.segments,
+                         "recovery_s": round(rec.seconds, 3)}
+        if rec.segments:
+            log.info("recovered %d rows from %d segments (state at insert %d) in %.2f s", self.table.size,
+                     rec.segments, rec.from_state, rec.seconds)
+        self.priority_updates = self.priority_rows_applied = 0
+        self.snap = SnapshotStats()
+        self.disk_error = ""
+        self.last_state = time.monotonic()
+        self.state_mark = self._state_mark()
 
     # --- experience ---------------------------------------------------------------------------------
     def on_experience(self, sample: zenoh.Sample) -> None:
@@ -84,23 +111,104 @@ class Buffer:
             ledger = self.ledgers.setdefault(worker, WorkerLedger())
             if ledger.seen(batch.seq) or any(p.worker_id == worker and p.seq == batch.seq for p in self.pending):
                 ledger.duplicates += 1
-                self._ack(worker)
-                return
-            self.pending.append(batch)
-            self._drain()
+                ack = self.durable.get(worker)
+            else:
+                self.pending.append(batch)
+                self._drain()
+                ack = None
+        if ack is not None:
+            self._send_ack(worker, ack)
 
     def _drain(self) -> None:
+        """Insert queued batches while the rate limiter allows (call under the lock)."""
         while self.pending and self.table.can_insert(self.pending[0].data.batch_size):
             batch = self.pending.popleft()
-            self.table.insert({k: np.asarray(getattr(batch.data, k)) for k in FIELDS})
-            self.ledgers[batch.worker_id].mark(batch.seq)
-            self._ack(batch.worker_id)
+            rows = {k: np.asarray(getattr(batch.data, k)) for k in FIELDS}
+            self.table.insert(rows)
+            self.ledgers[batch.worker_id].mark(batch.seq, batch.data.batch_size)
+            self.journal.add(batch.worker_id, batch.seq, rows)
+            self.wake.set()
 
-    def _ack(self, worker: str) -> None:
-        ledger = self.ledgers[worker]
-        ack = ExperienceAck(worker_id=worker, upto=ledger.upto, seqs=ledger.ack_seqs(512))
-        self.host.session.put(self.host.keys.exp_ack(worker), encode_ack(ack))
+    def _send_ack(self, worker: str, ack: tuple[int, tuple[int, ...]]) -> None:
+        upto, seqs = ack
+        self.host.session.put(self.host.keys.exp_ack(worker), encode_ack(ExperienceAck(worker, upto, seqs)))
         self.host.count("messages_out")
+
+    def on_resume(self, query: zenoh.Query) -> None:
+        """A (re)started worker asks where to continue: `sent` is the last seq its previous incarnation sent
+        (-1: none known). Everything up to it that never arrived is written off as lost in the crash window."""
+        worker = self.host.keys.worker_of(str(query.key_expr))
+        sent = param_int(params_dict(query.parameters, "exp_ack", ("sent",)), "sent", "exp_ack", -1, MAX_SEQ,
+                         default=-1)
+        with self.lock:
+            ledger = self.ledgers.setdefault(worker, WorkerLedger())
+            queued = {b.seq for b in self.pending if b.worker_id == worker}
+            top = max(sent, ledger.highest, max(queued, default=-1))
+            lost = ledger.write_off(top, queued)
+            ledger.restarts += sent >= 0  # a first start knows no previous seq
+            self.journal.ledger_dirty = True
+            fields: dict[str, Any] = {"worker_id": worker, "next_seq": top + 1, "lost_now": lost,
+                                      "lost_total": ledger.lost, "acked_upto": self.durable.get(worker, (-1,))[0],
+                                      "stored": ledger.stored}
+        self.wake.set()
+        if lost:
+            log.warning("worker %s restarted after seq %d: %d batches lost in its crash window", worker, sent, lost)
+        query.reply(query.key_expr, encode_status(Status(fields)))
+        self.host.count("messages_out")
+
+    # --- durability ---------------------------------------------------------------------------------
+    def _state_mark(self) -> tuple[int, int, int]:
+        return self.table.inserts_total, self.table.samples_total, self.priority_rows_applied
+
+    def snapshot(self, force_state: bool = False) -> bool:
+        """Cut a segment (with the sampler state when due) under the lock, write it outside, then ack what
+        it made durable. Returns True when something was written."""
+        due = time.monotonic() - self.last_state >= STATE_EVERY_S
+        with self.lock:
+            t0 = time.perf_counter()  # from here until the lock is released, nothing can sample or insert
+            with_state = (force_state or due) and self._state_mark() != self.state_mark
+            if not (with_state or self.journal.dirty):
+                return False
+            oldest = self.journal.oldest
+            cut = self.journal.cut(self.ledgers, with_state)
+            acks = {w: x.ack() for w, x in self.ledgers.items()}
+            mark = self._state_mark()
+            block_ms = (time.perf_counter() - t0) * 1e3
+        t1 = time.perf_counter()
+        try:
+            self.journal.write(cut)
+        except OSError as exc:
+            self.journal.failed(cut)
+            self.disk_error = f"disk: {exc}"[:300]
+            self.snap.errors += 1
+            log.error("snapshot write failed (nothing new acknowledged until it succeeds): %s", exc)
+            return False
+        self.disk_error = ""
+        self.snap.add("state_block_ms" if with_state else "segment_block_ms", block_ms)
+        self.snap.add("write_ms", (time.perf_counter() - t1) * 1e3)
+        self.snap.segments += 1
+        if cut.state is not None:
+            self.snap.states += 1
+            self.last_state, self.state_mark = time.monotonic(), mark
+        if oldest is not None:  # the longest any batch in this segment waited for its ack
+            self.snap.add("ack_delay_ms", (time.monotonic() - oldest) * 1e3)
+        for worker, ack in acks.items():
+            if self.durable.get(worker) != ack:
+                self.durable[worker] = ack
+                self._send_ack(worker, ack)
+        return True
+
+    def writer(self) -> None:
+        """Background: group commit, at most one segment per SEGMENT_EVERY_S; the state every STATE_EVERY_S."""
+        while not self.host.stop.is_set():
+            self.wake.wait(timeout=STATE_EVERY_S / 4)
+            self.wake.clear()
+            try:
+                self.snapshot()
+            except Exception as exc:  # a bug must not stop durability silently; it is logged and counted
+                log.exception("snapshot failed")
+                self.host.reject(f"snapshot: internal error {type(exc).__name__}: {exc}")
+            self.host.wait(SEGMENT_EVERY_S)
 
     # --- sampling -----------------------------------------------------------------------------------
     def on_sample(self, query: zenoh.Query) -> None:
@@ -129,24 +237,42 @@ class Buffer:
     # --- status -------------------------------------------------------------------------------------
     def status(self) -> dict:
         with self.lock:
-            return {
+            ledgers = {w: x.copy() for w, x in self.ledgers.items()}
+            durable = dict(self.durable)
+            out: dict[str, Any] = {
                 "buffer_size": self.table.size, "inserts_total": self.table.inserts_total,
-                "samples_total": self.table.samples_total, "pending_batches": len(self.pending),
+                "durable_inserts": self.journal.durable_upto, "samples_total": self.table.samples_total,
+                "pending_batches": len(self.pending),
                 "priority_updates": self.priority_updates, "priority_rows_applied": self.priority_rows_applied,
-                "workers_seen": len(self.ledgers),
-                "duplicates": sum(x.duplicates for x in self.ledgers.values()),
-                "sequence_gaps": sum(x.gaps for x in self.ledgers.values()),
-                "sampler": self.cfg.replay.kind,
+                "sampler": self.cfg.replay.kind, "waiting_for": self.disk_error, **self.snap.fields(), **self.recovery,
+                "disk_bytes_written": self.journal.bytes_written,
             }
+        out.update({"workers_seen": len(ledgers), "duplicates": sum(x.duplicates for x in ledgers.values()),
+                    "sequence_gaps": sum(x.gaps for x in ledgers.values()),
+                    "lost_in_crash_window": sum(x.lost for x in ledgers.values()),
+                    "late_arrivals": sum(x.late for x in ledgers.values()),
+                    "worker_restarts": sum(x.restarts for x in ledgers.values())})
+        for w in sorted(ledgers)[:MAX_WORKERS_SHOWN]:
+            x = ledgers[w]
+            out.update({f"{w}.upto": x.upto, f"{w}.highest": x.highest, f"{w}.stored": x.stored,
+                        f"{w}.rows": x.rows, f"{w}.lost": x.lost, f"{w}.gaps": x.gaps,
+                        f"{w}.duplicates": x.duplicates, f"{w}.acked_upto": durable.get(w, (-1,))[0]})
+        return out
 
 
 def main(cfg: RunConfig, instance: str = "0") -> int:
     with ServiceHost("buffer", instance, cfg) as host:
+        host.status_provider = lambda: {"waiting_for": "recovery from disk"}
         buf = Buffer(host, cfg)
         host.declare_subscriber(host.keys.exp_all, buf.on_experience)
         host.declare_subscriber(host.keys.buffer_priorities, buf.on_priorities)
         host.declare_queryable(host.keys.buffer_sample, buf.on_sample)
-        host.status_provider = buf.status
+        host.declare_queryable(host.keys.exp_ack_all, buf.on_resume)
+        host.status_provider = buf.status  # from here on it serves: the status says what it recovered
+        for worker, ack in buf.durable.items():  # what survived: workers drop it from their outboxes
+            buf._send_ack(worker, ack)
+        writer = threading.Thread(target=buf.writer, name="snapshot", daemon=True)
+        writer.start()
         rec = open_recording(host.run_dir / "buffer.rrd", cfg.run_id)
         tick = 0
         while not host.wait(cfg.cluster.status_every_s):
@@ -156,5 +282,7 @@ def main(cfg: RunConfig, instance: str = "0") -> int:
             tick += 1
             values = {f"buffer/{k}": status[k] for k in ("buffer_size", "inserts_total", "samples_total")}
             log_scalars(rec, tick, values, timeline="tick")
+        writer.join(timeout=30)
+        buf.snapshot(force_state=True)  # a clean stop leaves everything on disk, priorities included
         rec.flush()
     return 0

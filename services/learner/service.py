@@ -8,6 +8,11 @@ every `cluster.weights_every` updates the actor (the critic too, on request) is 
 Weights message and kept for the latest-weights queryable, so a new worker fetches it instead of waiting.
 Checkpoints (networks, targets, optimisers, counters, rng) are atomic and weights-only; on start the learner
 resumes from the newest one, so a supervisor restart loses at most one checkpoint interval of updates.
+Policy versions only ever grow, across restarts too (workers and the evaluator ignore a version that is not
+newer than theirs): versions are leased in blocks of `VERSION_LEASE`, the lease's upper end written
+atomically to runs/<run>/learner/version_lease before any version in it is published, and a restarted
+learner starts above the last lease. While no buffer holds a liveliness token the learner pauses (status
+`waiting_for` says "buffer") and resumes when one is back; it never fails for a missing peer.
 """
 
 from __future__ import annotations
@@ -40,6 +45,8 @@ from common.zenoh_session import QueryError, query_one
 from services.host import ServiceHost
 
 log = logging.getLogger("ecl")
+VERSION_LEASE = 100
+"""Policy versions reserved per write of the lease file."""
 
 
 def weight_tensors(state: LearnerState, part: str) -> dict[str, np.ndarray]:
@@ -71,6 +78,7 @@ class Learner:
         self.latest: dict[str, bytes] = {}
         self.last_metrics: dict[str, float] = {}
         self.resumed_from = ""
+        self.lease_path = host.run_dir / "learner" / "version_lease"
         latest = ckpt.latest_checkpoint(self.ckpt_root)
         if latest is not None:
             tensors, _, meta = ckpt.load_checkpoint(latest)
@@ -78,6 +86,24 @@ class Learner:
             self.version = int(meta["version"])
             self.resumed_from = latest.name
             log.info("resumed from %s at update %d", latest, self.state.updates)
+        self.lease = self._read_lease()
+        self.version = max(self.version, self.lease)  # above anything the previous incarnation published
+
+    def _read_lease(self) -> int:
+        try:
+            return max(0, int(self.lease_path.read_text().strip()))
+        except FileNotFoundError:
+            return 0
+        except ValueError as exc:
+            raise ValueError(f"{self.lease_path}: not a version number ({exc})") from None
+
+    def _next_version(self) -> int:
+        """The next policy version, extending the on-disk lease first when it is used up."""
+        if self.version + 1 > self.lease:
+            self.lease = self.version + VERSION_LEASE
+            ckpt.write_text_atomic(self.lease_path, str(self.lease))
+        self.version += 1
+        return self.version
 
     def beta(self) -> float:
         r = self.cfg.replay
@@ -87,8 +113,11 @@ class Learner:
     # --- prefetch -----------------------------------------------------------------------------------
     def prefetch(self) -> None:
         """Background: keep the queue full of sampled batches; report what it waits for."""
-        params = encode_sample_request(SampleRequest(batch_size=self.cfg.algo.batch_size, beta=self.beta()))
         while not self.host.stop.is_set():
+            if not self.host.is_live("buffer"):
+                self.waiting_for = "buffer"
+                self.host.wait(0.2)
+                continue
             try:
                 params = encode_sample_request(SampleRequest(batch_size=self.cfg.algo.batch_size, beta=self.beta()))
                 payload = query_one(self.host.session, self.host.keys.buffer_sample, params,
@@ -114,7 +143,7 @@ class Learner:
 
     # --- publishing ---------------------------------------------------------------------------------
     def publish_weights(self, pub: zenoh.Publisher) -> None:
-        self.version += 1
+        self._next_version()
         actor = encode_weights(Weights(self.version, weight_tensors(self.state, "actor")))
         self.latest = {"actor": actor, "all": encode_weights(Weights(self.version, weight_tensors(self.state, "all")))}
         pub.put(actor)

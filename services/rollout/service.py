@@ -7,16 +7,26 @@
 - New weights arrive on a subscriber thread and are decoded and validated there; the env loop only swaps
   them in between steps, so acting never stalls on the network.
 - Transitions go out in batches of `cluster.exp_batch`, tagged with worker id, sequence number and policy
-  version. Each batch stays in an outbox until the buffer acknowledges it; unacknowledged batches are resent
-  after `cluster.resend_after_s`, and with `cluster.max_unacked` in flight the worker pauses (back-pressure).
+  version. Each batch stays in an outbox until the buffer acknowledges it (an ack means the batch is on the
+  buffer's disk); unacknowledged batches are resent after `cluster.resend_after_s`, and with
+  `cluster.max_unacked` in flight the worker pauses (back-pressure). A buffer that restarts therefore gets
+  back everything it had not acknowledged, and de-duplicates by (worker, seq).
+- Sequence numbers continue across the worker's own restarts: before each send it records the seq (and its
+  step counters) in runs/<run>/rollout/<worker>.seq (a plain write, which survives a SIGKILL), and on start
+  it asks the buffer (`exp_ack/<worker>?sent=<last seq sent>`) where to continue. The buffer writes off the
+  batches of the previous incarnation that never reached it (the crash window) and answers the next seq, so
+  a restarted worker never reuses a seq and the loss is counted, not hidden. Until the buffer answers, the
+  worker waits (status `waiting_for`).
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import threading
 import time
 import zlib
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -27,7 +37,15 @@ from common.config import RunConfig
 from common.envs import make_env
 from common.networks import StackedActor
 from common.rerun_log import log_scalars, open_recording
-from common.wire import ExperienceBatch, Transitions, Weights, decode_ack, decode_weights, encode_experience
+from common.wire import (
+    ExperienceBatch,
+    Transitions,
+    Weights,
+    decode_ack,
+    decode_status,
+    decode_weights,
+    encode_experience,
+)
 from common.wire.weights import expected_shapes
 from common.zenoh_session import QueryError, query_one
 from services.host import ServiceHost
@@ -38,6 +56,38 @@ FIELDS = ("obs", "act", "rew", "next_obs", "terminated", "truncated")
 
 def actor_shapes(actor: StackedActor) -> dict[str, tuple[int, ...]]:
     return {f"actor.{k}": v for k, v in expected_shapes(actor.state_dict()).items()}
+
+
+class SeqFile:
+    """The last seq sent and the step counters, in one fixed-width line rewritten in place before each send.
+
+    No fsync: the page cache outlives a killed process, which is the crash this guards against (after a
+    machine crash the buffer's ledger still bounds the seq from below; docs/reliability.md)."""
+
+    WIDTH = 20
+
+    def __init__(self, path: Path) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.path = path
+        self.fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
+
+    def read(self) -> tuple[int, int, int] | None:
+        """(last seq sent, env steps, episodes) of the previous incarnation, or None."""
+        text = os.pread(self.fd, 3 * (self.WIDTH + 1), 0).decode("ascii", "replace").split()
+        try:
+            sent, steps, episodes = (int(x) for x in text)
+        except ValueError:
+            if text:
+                log.warning("ignoring unreadable %s: %r", self.path, text[:3])
+            return None
+        return (sent, steps, episodes) if min(sent, steps, episodes) >= 0 else None
+
+    def write(self, sent: int, steps: int, episodes: int) -> None:
+        line = f"{sent:0{self.WIDTH}d} {steps:0{self.WIDTH}d} {episodes:0{self.WIDTH}d}\n"
+        os.pwrite(self.fd, line.encode("ascii"), 0)
+
+    def close(self) -> None:
+        os.close(self.fd)
 
 
 def load_actor(actor: StackedActor, weights: Weights) -> None:
@@ -54,8 +104,8 @@ class Worker:
         self.spec = self.env.spec
         self.actor = StackedActor(self.spec, cfg.algo.hidden)
         self.shapes = actor_shapes(self.actor)
-        seed = cfg.seed * 1009 + zlib.crc32(worker_id.encode()) % 100_000
-        self.rng = np.random.default_rng(seed)
+        self.seed = cfg.seed * 1009 + zlib.crc32(worker_id.encode()) % 100_000
+        self.rng = np.random.default_rng(self.seed)
         self.policy = Policy(self.actor, self.spec, cfg.explore, self.rng)
         self.version = 0
         self.incoming: Weights | None = None
@@ -63,7 +113,42 @@ class Worker:
         self.outbox: dict[int, tuple[float, bytes]] = {}
         self.seq = 0
         self.env_steps = self.episodes = self.resent = 0
-        self.episode_seed = seed
+        self.acked_upto = -1
+        self.seq_file = SeqFile(host.run_dir / "rollout" / f"{worker_id}.seq")
+        self.resume_info: dict[str, int | bool] = {"restarted": False, "resumed_at": 0, "lost_at_restart": 0,
+                                                   "start_version": 0}
+        self.waiting = ""
+
+    # --- start: where to continue -------------------------------------------------------------------
+    def resume(self) -> dict[str, int | bool] | None:
+        """Ask the buffer for the next seq (telling it what the previous incarnation sent); wait until it
+        answers. Returns what to report about it (None when stopped first)."""
+        prev = self.seq_file.read()
+        sent = prev[0] if prev else -1
+        delay = 0.2
+        while not self.host.stop.is_set():
+            try:
+                payload = query_one(self.host.session, self.host.keys.exp_ack(self.worker_id), f"sent={sent}",
+                                    timeout=2.0)
+                fields = decode_status(payload).fields
+                next_seq = int(fields["next_seq"])
+                break
+            except (QueryError, ValueError, KeyError, TypeError) as exc:
+                self.waiting = f"buffer (where to continue: {exc})"[:300]
+                self.host.wait(delay)
+                delay = min(2 * delay, 2.0)
+        else:
+            return None
+        self.waiting = ""
+        self.seq = next_seq
+        if prev:
+            self.env_steps, self.episodes = prev[1], prev[2]
+        info: dict[str, int | bool] = {"restarted": prev is not None, "resumed_at": next_seq,
+                                       "lost_at_restart": int(fields.get("lost_now") or 0)}
+        self.rng = self.policy.rng = np.random.default_rng([self.seed, next_seq])  # new episodes, not replays
+        log.info("continuing at seq %d (previous incarnation sent up to %d; %d lost in its crash window)",
+                 next_seq, sent, info["lost_at_restart"])
+        return info
 
     # --- weights ------------------------------------------------------------------------------------
     def on_weights(self, sample: zenoh.Sample) -> None:
@@ -72,15 +157,17 @@ class Worker:
             if w.version > self.version and (self.incoming is None or w.version > self.incoming.version):
                 self.incoming = w
 
-    def fetch_latest(self) -> None:
+    def fetch_latest(self) -> int:
+        """Ask the learner for its current actor (a restarted worker needs no new publication); its version."""
         try:
             payload = query_one(self.host.session, self.host.keys.weights_latest, "part=actor", timeout=2.0)
             w = decode_weights(payload, self.shapes)
         except (QueryError, ValueError) as exc:
             log.info("no weights yet (%s); acting randomly until they arrive", exc)
-            return
+            return 0
         with self.lock:
             self.incoming = w
+        return w.version
 
     def swap_weights(self) -> None:
         with self.lock:
@@ -93,6 +180,7 @@ class Worker:
     def on_ack(self, sample: zenoh.Sample) -> None:
         ack = decode_ack(sample.payload.to_bytes())
         with self.lock:
+            self.acked_upto = max(self.acked_upto, ack.upto)
             for seq in [s for s in self.outbox if s <= ack.upto or s in ack.seqs]:
                 del self.outbox[seq]
 
@@ -101,6 +189,7 @@ class Worker:
         payload = encode_experience(ExperienceBatch(self.worker_id, self.seq, self.version, data))
         with self.lock:
             self.outbox[self.seq] = (time.monotonic(), payload)
+        self.seq_file.write(self.seq, self.env_steps, self.episodes)  # before it can reach the buffer
         self.seq += 1
         pub.put(payload)
         self.host.count("messages_out")
@@ -127,10 +216,11 @@ class Worker:
 
     def status(self) -> dict:
         with self.lock:
-            unacked = len(self.outbox)
+            unacked, acked = len(self.outbox), self.acked_upto
+        full = "buffer acks" if unacked >= self.cfg.cluster.max_unacked else ""
         return {"worker_id": self.worker_id, "policy_version": self.version, "env_steps": self.env_steps,
-                "episodes": self.episodes, "batches_sent": self.seq, "unacked": unacked, "resent": self.resent,
-                "waiting_for": "buffer acks" if unacked >= self.cfg.cluster.max_unacked else ""}
+                "episodes": self.episodes, "next_seq": self.seq, "batches_sent": self.seq, "unacked": unacked,
+                "acked_upto": acked, "resent": self.resent, **self.resume_info, "waiting_for": self.waiting or full}
 
     # --- env loop -----------------------------------------------------------------------------------
     def run_episode(self, pub: zenoh.Publisher, rows: list[dict[str, np.ndarray]]) -> np.ndarray:
@@ -161,7 +251,10 @@ def main(cfg: RunConfig, instance: str = "w0") -> int:
         pub = host.declare_publisher(host.keys.exp(instance))
         host.declare_subscriber(host.keys.weights, worker.on_weights)
         host.declare_subscriber(host.keys.exp_ack(instance), worker.on_ack)
-        worker.fetch_latest()
+        info = worker.resume()
+        if info is not None:
+            info["start_version"] = worker.fetch_latest()
+            worker.resume_info = info  # one assignment: the status shows all of it or none
         rec = open_recording(host.run_dir / f"rollout-{instance}.rrd", cfg.run_id)
         rows: list[dict[str, np.ndarray]] = []
         idx = {a: i for i, a in enumerate(worker.spec.agents)}
@@ -172,5 +265,6 @@ def main(cfg: RunConfig, instance: str = "w0") -> int:
                      for t, m in worker.spec.teams.items()}
             log_scalars(rec, worker.env_steps, teams)
         worker.env.close()
+        worker.seq_file.close()
         rec.flush()
     return 0
