@@ -46,6 +46,9 @@ viewer: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python -m bench.run_all
 
+soak: $(STAMP)
+	$(BIN)/python -m bench.soak
+
 learning-check: $(STAMP)
 	bash bench/learning_check.sh
 

@@ -1,0 +1,252 @@
+"""Transport security for the cluster's Zenoh sessions: TLS / mutual TLS settings, the router's access-control
+rules, and the loopback-unless-told-otherwise policy for endpoints.
+
+- `transport_extra(cluster, service, instance, mode)` turns `cluster.tls_*`, `cluster.mtls`, `cluster.acl_file`
+  and `cluster.zenoh_extra` into the `extra={path: value}` of `session_config` (paths as in api-facts.md:
+  `transport/link/tls/...`, `access_control`). Certificate paths may hold `{service}` and `{instance}`.
+- `check_remote(endpoints, allow_remote)` refuses a non-loopback router endpoint unless `cluster.allow_remote`.
+- `ROLES` is the one table of who may do what; `acl_config()` builds Zenoh's `access_control` object from it
+  (deny by default, subjects matched by certificate common name = service name) and `render_acl()` writes it as
+  the commented JSON5 shipped in deploy/zenoh/acl.json5 (a test keeps the two identical).
+
+    python -m common.security --write-acl deploy/zenoh/acl.json5
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from common.config import ClusterConfig
+from common.zenoh_session import is_loopback
+
+log = logging.getLogger("ecl")
+_warned: set[str] = set()
+
+TLS = "transport/link/tls"
+RUN = "ecl/*"
+"""Rules cover every run id: `ecl/*/<key>`."""
+OPERATOR = "operator"
+"""Common name of the certificate for people and tools (`ecl status`, `ecl eval`, tests)."""
+SERVICES = ("router", "buffer", "learner", "evaluator", "rollout")
+
+# role -> flow -> message kind -> key suffixes under ecl/<run>/. "ingress" is what the router accepts from a
+# client holding that role's certificate, "egress" what the router forwards to it. Everything else is denied.
+Grants = dict[str, dict[str, tuple[str, ...]]]
+ROLES: dict[str, Grants] = {
+    # exp_ack/<worker> is also the buffer's "where do I continue" queryable (a restarted worker asks it)
+    "rollout": {
+        "ingress": {"put": ("exp/*",), "declare_subscriber": ("weights", "exp_ack/*"),
+                    "query": ("weights/latest", "exp_ack/*")},
+        "egress": {"put": ("weights", "exp_ack/*"), "reply": ("weights/latest", "exp_ack/*"),
+                   "declare_subscriber": ("exp/*",), "declare_queryable": ("weights/latest", "exp_ack/*")},
+    },
+    "buffer": {
+        "ingress": {"put": ("exp_ack/*",), "declare_subscriber": ("exp/*", "buffer/priorities"),
+                    "declare_queryable": ("buffer/sample", "exp_ack/*"), "reply": ("buffer/sample", "exp_ack/*")},
+        "egress": {"put": ("exp/*", "buffer/priorities"), "query": ("buffer/sample", "exp_ack/*"),
+                   "declare_subscriber": ("exp_ack/*",)},
+    },
+    "learner": {
+        "ingress": {"put": ("weights", "buffer/priorities"), "declare_queryable": ("weights/latest",),
+                    "reply": ("weights/latest",), "query": ("buffer/sample",)},
+        "egress": {"query": ("weights/latest",), "reply": ("buffer/sample",),
+                   "declare_subscriber": ("weights", "buffer/priorities"), "declare_queryable": ("buffer/sample",)},
+    },
+    "evaluator": {
+        "ingress": {"declare_subscriber": ("weights",), "query": ("weights/latest",),
+                    "declare_queryable": ("evaluator/eval",), "reply": ("evaluator/eval",)},
+        "egress": {"put": ("weights",), "reply": ("weights/latest",), "query": ("evaluator/eval",),
+                   "declare_queryable": ("weights/latest",)},
+    },
+    OPERATOR: {
+        "ingress": {"query": ("status/*/*", "evaluator/eval"), "liveliness_query": ("alive/*/*",),
+                    "declare_liveliness_subscriber": ("alive/*/*",)},
+        "egress": {"reply": ("status/*/*", "evaluator/eval"), "liveliness_token": ("alive/*/*",),
+                   "declare_queryable": ("status/*/*", "evaluator/eval")},
+    },
+}
+
+
+def _own_grants(service: str) -> Grants:
+    """What every service does for itself: its liveliness token and status queryable, and watching the run's
+    membership (services/host.py subscribes to every liveliness token, with history)."""
+    return {
+        "ingress": {"liveliness_token": (f"alive/{service}/*",), "declare_queryable": (f"status/{service}/*",),
+                    "reply": (f"status/{service}/*",), "declare_liveliness_subscriber": ("alive/*/*",),
+                    "liveliness_query": ("alive/*/*",)},
+        "egress": {"query": (f"status/{service}/*",), "liveliness_token": ("alive/*/*",)},
+    }
+
+
+def grants_of(role: str) -> Grants:
+    """The role's grants plus, for a service, its own liveliness token and status queryable."""
+    out: Grants = {flow: dict(kinds) for flow, kinds in ROLES.get(role, {}).items()}
+    if role in SERVICES:
+        for flow, kinds in _own_grants(role).items():
+            for kind, keys in kinds.items():
+                out.setdefault(flow, {})[kind] = (*out.get(flow, {}).get(kind, ()), *keys)
+    return out
+
+
+def acl_config(roles: Sequence[str] = ("buffer", "learner", "evaluator", "rollout", OPERATOR)) -> dict[str, Any]:
+    """Zenoh's `access_control` object: deny by default; one rule per (role, flow, message kind); one subject
+    per role matched by certificate common name; one policy tying each role's rules to its subject."""
+    rules, subjects, policies = [], [], []
+    for role in roles:
+        ids = []
+        for flow, kinds in grants_of(role).items():
+            for kind, keys in kinds.items():
+                rule_id = f"{role}-{flow}-{kind}"
+                rules.append({"id": rule_id, "permission": "allow", "flows": [flow], "messages": [kind],
+                              "key_exprs": [f"{RUN}/{k}" for k in keys]})
+                ids.append(rule_id)
+        subjects.append({"id": role, "cert_common_names": [role]})
+        policies.append({"id": role, "rules": ids, "subjects": [role]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
+            "policies": policies}
+
+
+ACL_HEADER = """\
+// Zenoh access control for the ECL-MAD3PG router (zenoh 1.x `access_control`), generated from
+// common/security.py ROLES by `python -m common.security --write-acl deploy/zenoh/acl.json5`; edit ROLES, not
+// this file (tests/test_security.py checks they agree). Used with mutual TLS: each client's certificate
+// common name (CN) is its role. Everything not allowed here is denied (default_permission "deny"):
+// - rollout workers publish experience and read weights (subscribe, or ask weights/latest), nothing else;
+// - only the learner publishes weights and priorities and answers weights/latest;
+// - only the buffer answers sample queries; only the evaluator answers evaluation queries;
+// - "operator" (ecl status / ecl eval / tests) reads status, liveliness and evaluations;
+// - every service holds its own liveliness token and status queryable and watches the run's membership.
+// "ingress" = what the router accepts from that client, "egress" = what it forwards to it.
+"""
+
+
+def render_acl(acl: dict[str, Any] | None = None) -> str:
+    """`{access_control: ...}` as JSON5 text with a header, one rule per line."""
+    acl = acl_config() if acl is None else acl
+    lines = [ACL_HEADER + "{", "  access_control: {",
+             f"    enabled: {json.dumps(acl['enabled'])},",
+             f"    default_permission: {json.dumps(acl['default_permission'])},", "    rules: ["]
+    lines += [f"      {json.dumps(r)}," for r in acl["rules"]]
+    lines += ["    ],", "    subjects: ["] + [f"      {json.dumps(s)}," for s in acl["subjects"]]
+    lines += ["    ],", "    policies: ["] + [f"      {json.dumps(p)}," for p in acl["policies"]]
+    lines += ["    ],", "  },", "}", ""]
+    return "\n".join(lines)
+
+
+def load_acl(path: str | Path) -> dict[str, Any]:
+    """The `access_control` object of a JSON5 zenoh config file, parsed and schema-checked by zenoh itself."""
+    path = Path(path)
+    try:
+        conf = zenoh.Config.from_json5(path.read_text())
+    except OSError as exc:
+        raise ValueError(f"cluster.acl_file: cannot read {path}: {exc}") from None
+    except zenoh.ZError as exc:
+        raise ValueError(f"cluster.acl_file: {path} is not a valid zenoh config: {exc}") from None
+    acl = _drop_nulls(json.loads(conf.get_json("access_control")))
+    if not acl.get("enabled"):
+        raise ValueError(f"cluster.acl_file: {path} does not enable access_control")
+    return acl
+
+
+def _drop_nulls(value: Any) -> Any:
+    """Zenoh fills every unset field with null; drop them so a loaded file compares equal to `acl_config()`."""
+    if isinstance(value, dict):
+        return {k: _drop_nulls(v) for k, v in value.items() if v is not None}
+    if isinstance(value, list):
+        return [_drop_nulls(v) for v in value]
+    return value
+
+
+# --- endpoints and TLS -----------------------------------------------------------------------------------
+
+
+def check_remote(endpoints: Sequence[str], allow_remote: bool, what: str = "cluster.router") -> None:
+    """Refuse a non-loopback endpoint (to listen on, or to connect to) unless `allow_remote`."""
+    for ep in endpoints:
+        if not allow_remote and not is_loopback(ep):
+            raise ValueError(f"{what} {ep!r} is not a loopback address; a multi-host cluster must say so with "
+                             f"cluster.allow_remote=true (and should use TLS: see deploy/multihost.md)")
+
+
+def _path(value: str, key: str, service: str, instance: str) -> str:
+    text = value.replace("{service}", service).replace("{instance}", instance)
+    path = Path(text).expanduser().resolve()
+    if not path.is_file():
+        raise ValueError(f"{key}: {text!r} is not a readable file")
+    return str(path)
+
+
+def tls_extra(cluster: ClusterConfig, service: str, instance: str, mode: str) -> dict[str, Any]:
+    """`transport/link/tls/*` settings for this process; {} when TLS is not configured."""
+    if not (cluster.tls_ca or cluster.tls_cert or cluster.tls_key or cluster.mtls):
+        return {}
+    if not cluster.tls_ca:
+        raise ValueError("cluster.tls_ca: TLS settings need the CA certificate that signed the router's cert")
+    if bool(cluster.tls_cert) != bool(cluster.tls_key):
+        raise ValueError("cluster.tls_cert and cluster.tls_key: give both or neither")
+    if mode == "router" and not cluster.tls_cert:
+        raise ValueError("cluster.tls_cert: the router needs a server certificate to listen on tls/")
+    if cluster.mtls and not cluster.tls_cert:
+        raise ValueError(f"cluster.tls_cert: mutual TLS (cluster.mtls) needs a client certificate for {service}")
+    out: dict[str, Any] = {f"{TLS}/root_ca_certificate": _path(cluster.tls_ca, "cluster.tls_ca", service, instance)}
+    if cluster.tls_cert:
+        side = "listen" if mode == "router" else "connect"
+        out[f"{TLS}/{side}_certificate"] = _path(cluster.tls_cert, "cluster.tls_cert", service, instance)
+        out[f"{TLS}/{side}_private_key"] = _path(cluster.tls_key, "cluster.tls_key", service, instance)
+    out[f"{TLS}/enable_mtls"] = bool(cluster.mtls)
+    return out
+
+
+def transport_extra(cluster: ClusterConfig, service: str, instance: str = "0", mode: str = "client") -> dict[str, Any]:
+    """Every extra zenoh config path for one process: TLS, access control (router only), cluster.zenoh_extra.
+
+    Raises ValueError naming the cluster key when a setting is inconsistent (TLS files given but the router is
+    not a tls/ endpoint, a missing file, an ACL without mutual TLS, ...)."""
+    extra = tls_extra(cluster, service, instance, mode)
+    proto = cluster.router.split("/", 1)[0]
+    if extra and proto not in ("tls", "quic"):
+        raise ValueError(f"cluster.router {cluster.router!r}: TLS is configured (cluster.tls_*) but the endpoint "
+                         f"is {proto}/; use tls/host:port")
+    if proto in ("tls", "quic") and not extra:
+        raise ValueError(f"cluster.router {cluster.router!r} is a {proto}/ endpoint: set cluster.tls_ca (and "
+                         f"cluster.tls_cert/tls_key)")
+    if cluster.acl_file and mode == "router":
+        if not cluster.mtls:
+            raise ValueError("cluster.acl_file: the rules match certificate common names, so they need "
+                             "cluster.mtls=true (without it every client is anonymous and denied)")
+        extra["access_control"] = load_acl(cluster.acl_file)
+    extra.update(cluster.zenoh_extra)
+    if cluster.allow_remote and proto not in ("tls", "quic") and cluster.router not in _warned:
+        _warned.add(cluster.router)
+        log.warning("cluster.allow_remote with a plain %s/ router: traffic is neither encrypted nor "
+                    "authenticated (see deploy/multihost.md for TLS)", proto)
+    return extra
+
+
+def operator_extra(cluster: ClusterConfig) -> dict[str, Any]:
+    """Extra zenoh settings for tools (`ecl status`, `ecl eval`): the `operator` certificate when TLS is on."""
+    return transport_extra(cluster, OPERATOR, "0", "client")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m common.security", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--write-acl", metavar="PATH", help="write the JSON5 access-control file")
+    args = parser.parse_args(argv)
+    text = render_acl()
+    if args.write_acl:
+        Path(args.write_acl).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.write_acl).write_text(text)
+    else:
+        print(text, end="")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,26 @@
+"""The short soak (bench/soak.py; 60-70 s on an idle 2-core machine, most of it starting 12 processes): 8
+rollout workers with router, buffer, learner and evaluator on this machine's cores. Memory stays flat once the
+replay table is full, no queue passes its bound (buffer `pending_batches` <= workers x max_unacked, worker
+`unacked` <= max_unacked, learner prefetch <= prefetch), a frozen buffer (SIGSTOP 3 s) makes every worker
+pause at max_unacked instead of piling data up, and training goes on after it resumes. `make soak` is the
+long version (300 s, 12 s freeze).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from bench.soak import check, report, soak
+
+
+@pytest.mark.slow
+def test_short_soak_keeps_memory_and_queues_bounded(tmp_path: Path) -> None:
+    result = soak(workers=8, duration=30.0, interval=3.0, stall_s=3.0, capacity=2000, tmp=tmp_path)
+    print("\n" + report(result))
+    assert not check(result), (check(result), result["logs_of_failed"])
+    assert result["table_filled"], "the replay table never filled: the RSS plateau was not reached"
+    stall = result["stall"]
+    assert stall["workers_at_max_unacked"] == 8 and stall["worker_env_steps_in_last_part"] == 0, stall
+    assert result["progress"]["sequence_gaps"] == 0 and result["progress"]["evaluations"] >= 1
