@@ -119,8 +119,9 @@ class ClusterConfig:
     """Joint transitions per experience message from a rollout worker."""
     max_unacked: int = 8
     """Experience batches a worker may have in flight without an ack before it pauses (back-pressure)."""
-    resend_after_s: float = 2.0
-    """A worker resends a batch that has no ack after this long (covers a buffer restart)."""
+    resend_after_s: float = 10.0
+    """A worker resends a batch with no ack after this long (a lost message); after a buffer restart or a
+    reconnect (its liveliness token re-appears) it resends every unacknowledged batch at once."""
     weights_every: int = 50
     """Learner updates between two weight publications."""
     prefetch: int = 2

@@ -73,6 +73,7 @@ class ServiceHost:
         self.needs = NEEDS.get(service, ())
         self.watches = WATCHES.get(service, ())
         self.members: set[tuple[str, str]] = set()
+        self.joins: dict[str, int] = {}  # service -> liveliness PUTs seen (a restart or a reconnect adds one)
 
     # --- lifecycle ----------------------------------------------------------------------------------
     def _config(self) -> zenoh.Config:
@@ -170,6 +171,11 @@ class ServiceHost:
                 self.members.discard(member)
             else:
                 self.members.add(member)
+                self.joins[member[0]] = self.joins.get(member[0], 0) + 1
+
+    def joins_of(self, service: str) -> int:
+        with self._lock:
+            return self.joins.get(service, 0)
 
     def is_live(self, service: str) -> bool:
         """True when some instance of `service` holds a liveliness token right now."""

@@ -111,6 +111,7 @@ class Worker:
         self.incoming: Weights | None = None
         self.lock = threading.Lock()
         self.outbox: dict[int, tuple[float, bytes]] = {}
+        self.buffer_joins = 0  # buffer liveliness PUTs seen at the last resend check
         self.seq = 0
         self.env_steps = self.episodes = self.resent = 0
         self.acked_upto = -1
@@ -195,9 +196,17 @@ class Worker:
         self.host.count("messages_out")
 
     def resend_stale(self, pub: zenoh.Publisher) -> None:
+        """Resend every unacknowledged batch when the buffer (re)joined since they were sent (it may have lost
+        what it had not yet made durable), and any batch unacknowledged for `resend_after_s` (a lost message).
+        Batches merely queued behind the rate limiter are not resent while the same buffer is up."""
         now = time.monotonic()
+        joins = self.host.joins_of("buffer")
+        rejoined, self.buffer_joins = joins != self.buffer_joins, joins
+        if not self.host.is_live("buffer"):
+            return
         with self.lock:
-            stale = [(s, p) for s, (t, p) in self.outbox.items() if now - t > self.cfg.cluster.resend_after_s]
+            stale = [(s, p) for s, (t, p) in self.outbox.items()
+                     if rejoined or now - t > self.cfg.cluster.resend_after_s]
             for s, p in stale:
                 self.outbox[s] = (now, p)
         for _, p in stale:
@@ -212,6 +221,7 @@ class Worker:
             if room:
                 return
             self.resend_stale(pub)
+            self.swap_weights()  # stay current while paused, so the first step after the pause uses them
             self.host.wait(0.01)
 
     def status(self) -> dict:
