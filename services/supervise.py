@@ -25,6 +25,7 @@ import yaml
 
 from common.config import RunConfig, from_dict, load_config, to_dict
 from common.keys import Keys
+from common.security import operator_extra
 from common.trainer import default_run_id
 from common.wire import decode_status
 from common.zenoh_session import QueryError, alive_members, open_session, query_one
@@ -87,7 +88,7 @@ def wait_for_members(cfg: RunConfig, workers: int, timeout: float) -> list[str]:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         try:
-            with open_session("client", connect=[cfg.cluster.router]) as s:
+            with open_session("client", connect=[cfg.cluster.router], extra=operator_extra(cfg.cluster)) as s:
                 while time.monotonic() < deadline:
                     missing = want - set(alive_members(s, keys.alive_of(), timeout=1.0))
                     if not missing:
@@ -201,7 +202,7 @@ def status(runs_dir: str = "runs") -> int:
         print(f"(no {conf.name}: this run was not started by `ecl up`)")
     keys = Keys(cfg.run_id)
     try:
-        with open_session("client", connect=[cfg.cluster.router]) as s:
+        with open_session("client", connect=[cfg.cluster.router], extra=operator_extra(cfg.cluster)) as s:
             live = [keys.member_of(k) for k in alive_members(s, keys.alive_of(), timeout=1.0)]
             absent = [f"{a}/{b}" for a, b in expected_members(conf) if (a, b) not in live]
             print(f"\nlive members of run {cfg.run_id}: {len(live)}"

@@ -39,11 +39,12 @@ class EvaluationRefused(RuntimeError):
 
 
 def evaluate_params(run_id: str, parameters: str, connect: str = DEFAULT_ROUTER_ENDPOINT,
-                    timeout: float = 60.0) -> dict[str, Any]:
-    """Send raw query `parameters` ("episodes=5;seed=0") to run `run_id`'s evaluator; the result dict."""
+                    timeout: float = 60.0, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Send raw query `parameters` ("episodes=5;seed=0") to run `run_id`'s evaluator; the result dict.
+    `extra`: further zenoh settings (the operator certificate of a TLS cluster, `common.security`)."""
     key = Keys(run_id).evaluator_eval
     try:
-        with open_session("client", connect=[connect]) as session:
+        with open_session("client", connect=[connect], extra=extra) as session:
             payload = query_one(session, key, parameters, timeout=timeout)
     except ZenohOpenError as exc:
         raise EvaluatorUnavailable(f"cannot reach the zenoh router at {connect} ({exc}); is the cluster up "
@@ -63,10 +64,24 @@ def evaluate_params(run_id: str, parameters: str, connect: str = DEFAULT_ROUTER_
 
 
 def evaluate(run_id: str, episodes: int = 5, seed: int = 0, trace: bool = False,
-             connect: str = DEFAULT_ROUTER_ENDPOINT, timeout: float = 60.0) -> dict[str, Any]:
+             connect: str = DEFAULT_ROUTER_ENDPOINT, timeout: float = 60.0,
+             extra: dict[str, Any] | None = None) -> dict[str, Any]:
     """Greedy evaluation of the current policy by run `run_id`'s evaluator (see the module docstring)."""
     params = encode_eval_request(EvalRequest(episodes=episodes, seed=seed, trace=trace))
-    return evaluate_params(run_id, params, connect, timeout)
+    return evaluate_params(run_id, params, connect, timeout, extra)
+
+
+def run_transport(runs_dir: Path, run_id: str, connect: str | None) -> tuple[str, dict[str, Any] | None]:
+    """Router endpoint and TLS settings from the run's resolved config (written by `ecl up`), if it has one;
+    an explicit `connect` wins."""
+    path = runs_dir / run_id / "config.yaml"
+    if not path.exists():
+        return connect or DEFAULT_ROUTER_ENDPOINT, None
+    from common.config import load_config
+    from common.security import operator_extra
+
+    cluster = load_config(path).cluster
+    return connect or cluster.router, operator_extra(cluster) or None
 
 
 # --- ecl eval ----------------------------------------------------------------------------------------
@@ -108,7 +123,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs-dir", default="runs", help="where runs/CURRENT lives (default runs)")
     p.add_argument("--json", action="store_true", help="print the full reply as JSON")
     p.add_argument("--trace", action="store_true", help="include per-step rewards, Q and returns (with --json)")
-    p.add_argument("--connect", default=DEFAULT_ROUTER_ENDPOINT, help=f"router endpoint ({DEFAULT_ROUTER_ENDPOINT})")
+    p.add_argument("--connect", default=None,
+                   help=f"router endpoint (default: the run's config, else {DEFAULT_ROUTER_ENDPOINT})")
     p.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for the answer (default 60)")
     return p
 
@@ -124,7 +140,8 @@ def cli_main(argv: list[str] | None = None) -> int:
         print(f"ecl eval: no run given and no {Path(args.runs_dir) / 'CURRENT'}; pass --run RUN_ID", file=sys.stderr)
         return 2
     try:
-        result = evaluate(run, args.episodes, args.seed, args.trace, args.connect, args.timeout)
+        connect, extra = run_transport(Path(args.runs_dir), run, args.connect)
+        result = evaluate(run, args.episodes, args.seed, args.trace, connect, args.timeout, extra)
     except EvaluatorUnavailable as exc:
         print(f"ecl eval: {exc}", file=sys.stderr)
         return 1
