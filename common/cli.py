@@ -5,6 +5,8 @@
     ecl router|buffer|learner|rollout|evaluator --config FILE [--set k=v] [--instance ID]
     ecl up [--config FILE] [--workers N] | ecl down | ecl status | ecl logs
     ecl eval [--episodes N] [--seed S] [--run RUN] [--json] [--trace]
+    ecl experiment --suite configs/experiments/smoke.yaml [--parallel N] [--runs-dir DIR] [--dry-run]
+    ecl report RUNS_DIR [--out docs/results/<suite>] [--window F] [--crossplay-episodes N]
 """
 
 from __future__ import annotations
@@ -74,6 +76,29 @@ def _eval(args: argparse.Namespace) -> int:
     return cli_main(args.rest)
 
 
+def _experiment(args: argparse.Namespace) -> int:
+    from common.experiments.cli import experiment
+
+    return experiment(args)
+
+
+def _report(args: argparse.Namespace) -> int:
+    from common.experiments.cli import report
+
+    return report(args)
+
+
+def _add_experiment_commands(sub: argparse._SubParsersAction) -> None:
+    from common.experiments.cli import add_experiment_args, add_report_args
+
+    ex = sub.add_parser("experiment", help="run a suite of single-process training runs (resumable)")
+    add_experiment_args(ex)
+    ex.set_defaults(func=_experiment)
+    rep = sub.add_parser("report", help="tables, plots and cross-play from a suite's finished runs")
+    add_report_args(rep)
+    rep.set_defaults(func=_report)
+
+
 def _add_cluster_commands(sub: argparse._SubParsersAction) -> None:
     from services.runner import SERVICES, add_service_args
 
@@ -106,6 +131,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--run-id", default="", help="run directory name under runs_dir")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.set_defaults(func=_train)
+    _add_experiment_commands(sub)
     return parser
 
 

@@ -126,6 +126,9 @@ class ClusterConfig:
     """Learner updates between two weight publications."""
     prefetch: int = 2
     """Sampled batches the learner keeps queued while it computes on the current one."""
+    sample_count: int = 4
+    """Batches per sample query (one round trip and one decode for several updates; Ape-X-style staleness of
+    at most prefetch + sample_count updates in the priorities a batch was drawn with)."""
     sample_timeout_s: float = 5.0
     checkpoint_every_updates: int = 2000
     eval_every_s: float = 30.0
@@ -174,7 +177,8 @@ _CHOICES = {
     "explore.kind": ("epsilon", "gumbel"),
 }
 _POSITIVE = (
-    "cluster.exp_batch", "cluster.max_unacked", "cluster.weights_every", "cluster.prefetch", "cluster.eval_episodes",
+    "cluster.exp_batch", "cluster.max_unacked", "cluster.weights_every", "cluster.prefetch", "cluster.sample_count",
+    "cluster.eval_episodes",
     "cluster.checkpoint_every_updates", "algo.policy_delay", "algo.hidden", "algo.batch_size", "replay.capacity",
     "replay.n_strata", "replay.recluster_every", "train.update_every", "train.eval_episodes", "train.torch_threads",
 )

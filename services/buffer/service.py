@@ -62,7 +62,7 @@ def check_pacing(table: Table, cfg: RunConfig) -> None:
     """Refuse at start-up a pacing that could never grant a worker's insert or the learner's sample
     (RateLimiterError says why); Reverb's SampleToInsertRatio refuses such settings the same way."""
     table.rate_limiter.check_request(cfg.cluster.exp_batch, inserting=True)
-    table.rate_limiter.check_request(cfg.algo.batch_size, inserting=False)
+    table.rate_limiter.check_request(cfg.algo.batch_size * cfg.cluster.sample_count, inserting=False)
 
 
 def validate_pacing(cfg: RunConfig) -> None:
@@ -71,7 +71,7 @@ def validate_pacing(cfg: RunConfig) -> None:
 
     limiter = make_rate_limiter(cfg.replay)
     limiter.check_request(cfg.cluster.exp_batch, inserting=True)
-    limiter.check_request(cfg.algo.batch_size, inserting=False)
+    limiter.check_request(cfg.algo.batch_size * cfg.cluster.sample_count, inserting=False)
 
 
 class Buffer:

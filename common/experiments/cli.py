@@ -1,0 +1,91 @@
+"""Arguments and entry functions of `ecl experiment` and `ecl report` (wired into common/cli.py).
+
+    ecl experiment --suite configs/experiments/paper-mpe.yaml --parallel 2
+    ecl experiment --suite configs/experiments/smoke.yaml --dry-run        # states and commands, runs nothing
+    ecl report runs/experiments/paper-mpe --out docs/results/paper-mpe
+
+Imports of the runner and the report (torch, matplotlib) happen only when the subcommand runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+
+def add_experiment_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--suite", required=True, help="suite file, e.g. configs/experiments/smoke.yaml")
+    p.add_argument("--parallel", type=int, default=1, help="runs at once (each uses one core; default 1)")
+    p.add_argument("--runs-dir", default="runs/experiments", help="runs go to RUNS_DIR/<suite>/<run_id>/")
+    p.add_argument("--run-timeout", type=float, default=None, metavar="SECONDS",
+                   help="end a run that takes longer (it stays resumable from its last checkpoint)")
+    p.add_argument("--dry-run", action="store_true", help="print each run's state and command, run nothing")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (the per-run lines stay)")
+
+
+def add_report_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("runs_dir", metavar="RUNS_DIR", help="a suite's run directory, e.g. runs/experiments/smoke")
+    p.add_argument("--out", default=None, help="output directory (default docs/results/<suite>)")
+    p.add_argument("--window", type=float, default=None,
+                   help="fraction of training at the end whose episodes are averaged (default: the suite's, 0.5)")
+    p.add_argument("--crossplay-episodes", type=int, default=20,
+                   help="greedy episodes per (adversary algo, good algo) pair and seed; 0 skips cross-play")
+
+
+def _experiment_command(args: argparse.Namespace) -> list[str]:
+    cmd = ["ecl", "experiment", "--suite", args.suite, "--parallel", str(args.parallel), "--runs-dir", args.runs_dir]
+    return cmd + (["--run-timeout", str(args.run_timeout)] if args.run_timeout else [])
+
+
+def experiment(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from common.experiments.runner import Interrupted, SuiteLocked, SuiteRun, run_state, train_command
+    from common.experiments.suite import load_suite
+
+    if args.parallel < 1:
+        print("ecl experiment: --parallel must be >= 1", file=sys.stderr)
+        return 2
+    if args.parallel > (os.cpu_count() or 1):
+        print(f"ecl experiment: --parallel {args.parallel} > {os.cpu_count()} cores; runs will slow each other",
+              file=sys.stderr)
+    suite = load_suite(args.suite)
+    runs_root = Path(args.runs_dir)
+    suite.check(runs_root)  # ConfigError (exit 2) before anything starts
+    if args.dry_run:
+        for run in suite.runs(runs_root):
+            state = run_state(run, suite.budget)
+            print(f"{run.run_id}: {state}" + ("" if state == "done" else
+                                              f": {' '.join(train_command(run, state, suite.budget))}"))
+        return 0
+    try:
+        outcomes = SuiteRun(suite, runs_root, parallel=args.parallel, run_timeout_s=args.run_timeout,
+                            progress=not args.no_progress, invocation=_experiment_command(args)).run()
+    except Interrupted as exc:
+        print(f"ecl experiment: interrupted ({exc})", file=sys.stderr)
+        return 130
+    except SuiteLocked as exc:
+        print(f"ecl experiment: {exc}", file=sys.stderr)
+        return 2
+    failed = [o for o in outcomes if o.status not in ("done", "skipped")]
+    print(f"{suite.name}: {len(outcomes) - len(failed)}/{len(outcomes)} runs finished"
+          + (f"; not finished: {', '.join(o.run_id for o in failed)}" if failed else ""))
+    return 1 if failed else 0
+
+
+def report(args: argparse.Namespace) -> int:
+    from common.experiments.report import ReportError, build_report
+
+    cmd = ["ecl", "report", args.runs_dir] + (["--out", args.out] if args.out else [])
+    if args.window is not None:
+        cmd += ["--window", str(args.window)]
+    if args.crossplay_episodes != 20:
+        cmd += ["--crossplay-episodes", str(args.crossplay_episodes)]
+    try:
+        readme = build_report(args.runs_dir, args.out, args.window, args.crossplay_episodes, " ".join(cmd))
+    except ReportError as exc:
+        print(f"ecl report: {exc}", file=sys.stderr)
+        return 2
+    print(f"report written: {readme}")
+    return 0

@@ -1,0 +1,107 @@
+"""Cross-play on the competitive tasks: algorithm A's adversaries against algorithm B's good agents.
+
+Self-play rewards only mean something relative to the opponent each algorithm trained against, so the fair
+comparison is to pit every algorithm's trained team against every other's. For each seed both runs share,
+each run's final actor is loaded (weights only, from checkpoints/LATEST), a mixed greedy policy takes agent i's
+logits from the actor of the algorithm assigned to agent i's team (EnvSpec.teams), and `episodes` episodes are
+played at the training horizon with fixed env seeds (the same for every pair). Reported per (adversary algo,
+good algo): each team's mean episode reward (mean over the team's agents), averaged over seeds.
+
+    ecl report runs/experiments/paper-mpe        # includes the cross-play tables
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import torch
+
+from common import checkpoint as ckpt
+from common.acting import actor_logits, greedy_from_logits
+from common.config import RunConfig, from_dict
+from common.envs import make_env
+from common.experiments.runs import RunData, mean_std
+from common.learner import make_learner
+from common.networks import StackedActor
+from common.overestimation import rollout
+from common.spec import EnvSpec
+
+CROSSPLAY_SEED = 2_000_000
+"""Env seeds CROSSPLAY_SEED + e, e < episodes: apart from training (episode_seed) and eval (1_000_000+)."""
+
+
+def load_actor(run: RunData) -> tuple[StackedActor, RunConfig]:
+    """The run's final actor; reads only learner.pt of the latest checkpoint (weights_only)."""
+    cfg = from_dict(RunConfig, run.config)
+    latest = ckpt.latest_checkpoint(run.run_dir / "checkpoints")
+    if latest is None:
+        raise FileNotFoundError(f"{run.run_dir}: no checkpoint to load an actor from")
+    env = make_env(cfg.env)
+    try:
+        learner = make_learner(env.spec, cfg.algo, cfg.seed)
+    finally:
+        env.close()
+    tensors = torch.load(latest / "learner.pt", weights_only=True, map_location="cpu")
+    learner.actor.load_state_dict(tensors["actor"])
+    learner.actor.eval()
+    return learner.actor, cfg
+
+
+def mixed_policy(spec: EnvSpec, actor_of_team: dict[str, StackedActor]) -> Callable[[np.ndarray], np.ndarray]:
+    """Greedy joint action where agent i's logits come from the actor assigned to agent i's team."""
+    rows = {team: np.array([spec.agents.index(a) for a in members]) for team, members in spec.teams.items()}
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        logits = np.zeros((spec.n_agents, spec.action_dim), np.float32)
+        for team, actor in actor_of_team.items():
+            logits[rows[team]] = actor_logits(actor, obs)[rows[team]]
+        return greedy_from_logits(logits, spec)
+
+    return act
+
+
+def play(cfg: RunConfig, actor_of_team: dict[str, StackedActor], episodes: int) -> dict[str, float]:
+    """Mean episode reward per team over `episodes` greedy episodes with env seeds CROSSPLAY_SEED + e."""
+    env = make_env(cfg.env)
+    try:
+        policy = mixed_policy(env.spec, actor_of_team)
+        totals = np.stack([rollout(env, policy, CROSSPLAY_SEED + e, cfg.env.max_cycles)[2].sum(0)
+                           for e in range(episodes)]).mean(0)
+        idx = {a: i for i, a in enumerate(env.spec.agents)}
+        return {t: float(np.mean([totals[idx[a]] for a in m])) for t, m in env.spec.teams.items()}
+    finally:
+        env.close()
+
+
+def crossplay(by_algo: dict[str, list[RunData]], episodes: int = 20) -> dict:
+    """{"teams": [adv, good], "pairs": {adv_algo: {good_algo: {team: (mean, std, n_seeds)}}}} for one env."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # batch-1 forwards: thread start-up costs more than the matmul (as in training)
+    try:
+        return _crossplay(by_algo, episodes)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _crossplay(by_algo: dict[str, list[RunData]], episodes: int) -> dict:
+    actors = {algo: {r.seed: load_actor(r) for r in runs} for algo, runs in by_algo.items()}
+    some_cfg = next(iter(next(iter(actors.values())).values()))[1]
+    env = make_env(some_cfg.env)
+    teams = list(env.spec.teams)
+    env.close()
+    if len(teams) != 2:
+        raise ValueError(f"cross-play needs two teams, {some_cfg.env.name} has {teams}")
+    first, second = teams
+    pairs: dict[str, dict[str, dict[str, tuple[float, float, int]]]] = {}
+    for a_algo, a_runs in actors.items():
+        for b_algo, b_runs in actors.items():
+            seeds = sorted(set(a_runs) & set(b_runs))
+            per_seed = [play(a_runs[s][1], {first: a_runs[s][0], second: b_runs[s][0]}, episodes) for s in seeds]
+            pairs.setdefault(a_algo, {})[b_algo] = {t: mean_std([r[t] for r in per_seed]) for t in teams}
+    return {"teams": teams, "episodes": episodes, "pairs": pairs}
+
+
+def is_competitive(run: RunData) -> bool:
+    """Two teams (mpe2's adversary and good); MACCSP's single red team has no opponent to swap."""
+    return len(run.teams) == 2

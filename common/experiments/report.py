@@ -1,0 +1,214 @@
+"""Turn a suite's finished runs into docs/results/<suite>/: README.md, results.json, PNG plots, configs.
+
+    ecl report runs/experiments/paper-mpe [--out docs/results/paper-mpe] [--window 0.5] [--crossplay-episodes 20]
+
+Reads every run directory under RUNS_DIR that has a DONE marker (see runner.py), groups them by (env,
+algorithm, seed) from their resolved config.yaml, and writes:
+- README.md: Summary (claims.py), setup, reward table per env (Tables 12/13/15), Q RMSE/bias (Table 14),
+  MACCSP task completion, cross-play on competitive envs, plots, hyperparameters that differ between runs,
+  the runs with their exact training commands, and the git commits;
+- results.json: every number in the tables; configs/<run_id>.yaml: each run's resolved config; suite.yaml.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from common.experiments import claims, paper, plots, tables
+from common.experiments.crossplay import crossplay, is_competitive
+from common.experiments.provenance import describe, git_commit
+from common.experiments.runs import RunData, find_runs, group, unfinished_runs
+from common.experiments.suite import REPO_ROOT
+
+UNTRACKED_KEYS = ("seed", "run_id", "runs_dir")
+UNUSED_PREFIXES = ("cluster.",)
+"""Config sections `ecl train` never reads (the services' settings), left out of the hyperparameter table."""
+
+
+class ReportError(RuntimeError):
+    """Nothing to report (no finished runs) or an unreadable runs directory."""
+
+
+def rel(text: str) -> str:
+    """Paths as a reader at the repository root would type them."""
+    return text.replace(f"{REPO_ROOT}/", "")
+
+
+def _invocations(runs_dir: Path) -> list[dict[str, Any]]:
+    path = runs_dir / "experiment.jsonl"
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def _suite(runs_dir: Path) -> dict[str, Any]:
+    path = runs_dir / "suite.yaml"
+    return (yaml.safe_load(path.read_text()) or {}) if path.exists() else {}
+
+
+def _section(env: str, by_algo: dict[str, list[RunData]], window: float, out: Path, episodes: int) -> dict:
+    """Every number and figure for one env."""
+    teams = next(iter(by_algo.values()))[0].teams
+    section: dict[str, Any] = {"teams": teams, "rewards": tables.reward_stats(by_algo, window),
+                               "q": tables.q_stats(by_algo), "task": tables.task_stats(by_algo, window)}
+    figures = [plots.reward_curves(env, by_algo, window, out / f"rewards_{env}.png"),
+               plots.q_curves(env, by_algo, out / f"q_{env}.png"),
+               plots.rmse_curves(env, by_algo, out / f"rmse_{env}.png")]
+    task_png = plots.task_curves(env, by_algo, out / f"task_{env}.png")
+    section["figures"] = [p.name for p in [*figures, task_png] if p is not None]
+    competitive = all(is_competitive(r) for runs in by_algo.values() for r in runs)
+    section["crossplay"] = crossplay(by_algo, episodes) if competitive and episodes > 0 else None
+    return section
+
+
+def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        if isinstance(v, dict) and k != "kwargs":
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def _hyperparameters(runs: list[RunData]) -> str:
+    """Keys whose value differs between runs (seed and paths aside) and the values common to all."""
+    flat = {r.run_dir.name: _flat(r.config) for r in runs}
+    keys = sorted(k for k in {k for f in flat.values() for k in f} - set(UNTRACKED_KEYS)
+                  if not k.startswith(UNUSED_PREFIXES))
+    varying = [k for k in keys if len({json.dumps(f.get(k), sort_keys=True) for f in flat.values()}) > 1]
+    common = [k for k in keys if k not in varying]
+    cells = {}
+    for r in runs:
+        cells.setdefault((r.env, r.algo), [json.dumps(flat[r.run_dir.name].get(k)) for k in varying])
+    lines = ["| env | algorithm | " + " | ".join(f"`{k}`" for k in varying) + " |",
+             "|" + " --- |" * (len(varying) + 2)]
+    lines += [f"| {env} | {paper.label(algo)} | " + " | ".join(vals) + " |" for (env, algo), vals in cells.items()]
+    first = flat[runs[0].run_dir.name]
+    same = ", ".join(f"`{k}`={json.dumps(first[k])}" for k in common)
+    return ("Values that differ between runs (besides the seed):\n\n" + "\n".join(lines) +
+            f"\n\nThe same in every run: {same}. (`cluster.*` is not used by `ecl train`; see the configs.)")
+
+
+def _runs_table(runs: list[RunData]) -> str:
+    lines = ["| run | env | algorithm | seed | env steps | episodes | train wall time | commit | config |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in runs:
+        d = r.done or {}
+        commit = describe({"commit": d.get("commit"), "dirty": d.get("dirty")})
+        lines.append(f"| {r.run_dir.name} | {r.env} | {paper.label(r.algo)} | {r.seed} | {d.get('total_steps', '—')} "
+                     f"| {len(r.episodes)} | {d.get('wall_s', 0) / 60:.1f} min | {commit[:12]}"
+                     f"{'+dirty' if d.get('dirty') else ''} | [config](configs/{r.run_dir.name}.yaml) |")
+    return "\n".join(lines)
+
+
+def _commands(runs: list[RunData], invocations: list[dict[str, Any]], report_cmd: str) -> str:
+    out = ["```"]
+    seen: dict[str, list[dict[str, Any]]] = {}
+    for inv in invocations:  # the same command re-run to resume or to skip: one line, with its count
+        seen.setdefault(rel(" ".join(inv["argv"])), []).append(inv)
+    for cmd, invs in seen.items():
+        times = f"{invs[0]['time']}" + (f" .. {invs[-1]['time']}, {len(invs)} invocations" if len(invs) > 1 else "")
+        out.append(f"{cmd}    # {times}, commit {describe(invs[-1])}")
+    out += [report_cmd, "```", "", "<details><summary>Each run's training commands (in order; a resumed run has "
+            "several)</summary>", "", "```"]
+    for r in runs:
+        for cmd in (r.done or {}).get("commands", []):
+            out.append(rel(" ".join(cmd)))
+    out += ["```", "", "</details>"]
+    return "\n".join(out)
+
+
+def _env_markdown(env: str, s: dict[str, Any], window: float) -> list[str]:
+    table = paper.REWARD_TABLE.get(env, "—")
+    md = [f"## {env}", "", f"### Average reward ({table})", "",
+          f"Mean episode reward over the episodes that end in the last {window:.0%} of training (paper window: "
+          f"{paper.REWARD_WINDOW.get(env, '—')}); mean ± std over seeds.", "",
+          tables.reward_markdown(env, s["rewards"], s["teams"]), "",
+          "### Q estimate against the true return" + (" (Table 14)" if env in paper.RMSE else ""), "",
+          "From each run's final eval row: greedy episodes continued past the time limit until γ^k < 0.01; RMSE and "
+          "bias of the critic's Q(s_t, a_t) against the discounted return G_t, averaged over agents, then over "
+          "seeds.", "", tables.q_markdown(env, s["q"]), ""]
+    if env == "maccsp" or s["task"] is not None:
+        md += ["### Task completion (Fig. 12b)", "", tables.task_markdown(s["task"]), ""]
+    if s["crossplay"]:
+        md += ["### Cross-play", "", f"Greedy, {s['crossplay']['episodes']} episodes per pair and seed (env seeds "
+               "fixed and shared by every pair); each team uses the final actor of the algorithm named for it.", "",
+               tables.crossplay_markdown(s["crossplay"]), ""]
+    md += ["### Plots", ""] + [f"![{f}]({f})" for f in s["figures"]] + [""]
+    return md
+
+
+def _readme(name: str, suite: dict[str, Any], sections: dict, runs: list[RunData], window: float,
+            commands: str, now: dict, unfinished: list[str]) -> str:
+    budget = suite.get("budget") or max(r.total_steps for r in runs)
+    seeds = sorted({r.seed for r in runs})
+    md = [f"# Results: {name}", "",
+          f"Generated by `ecl report` on {time.strftime('%Y-%m-%d %H:%M')} at commit {describe(now)} from "
+          f"{len(runs)} finished runs. Do not edit by hand: rerun the commands at the end.", "",
+          "## Summary", "", claims.summary(sections, f"{budget} env steps per run, seeds {seeds}"), "",
+          "## Setup", "",
+          f"- envs: {', '.join(sections)}; algorithms: {', '.join(paper.label(a) for a in paper.ordered(sorted({r.algo for r in runs})))}; seeds: {seeds}",  # noqa: E501
+          f"- budget: {budget} env steps (joint transitions) per run; reward window: episodes ending after "
+          f"{1 - window:.0%} of the budget",
+          f"- suite overrides: {', '.join(f'`{o}`' for o in suite.get('overrides', [])) or 'none'}",
+          "- rewards per team are the mean over the team's agents (simple_tag's shared +10 would be counted three "
+          "times by a sum over adversaries); \"sum over agents\" is openai/maddpg's aggregate",
+          f"- not finished, left out: {', '.join(unfinished) if unfinished else 'none'}", ""]
+    for env, s in sections.items():
+        md += _env_markdown(env, s, window)
+    md += ["## Hyperparameters", "", "Each run's resolved config is in [configs/](configs/); the suite file is "
+           "[suite.yaml](suite.yaml).", "", _hyperparameters(runs), "", "## Runs", "", _runs_table(runs), "",
+           "## Reproduce", "", commands, ""]
+    return "\n".join(md)
+
+
+def _jsonable(value: Any) -> Any:
+    """Stats tuples as lists, NaN/inf as null (strict JSON)."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def build_report(runs_dir: Path, out: Path | None = None, window: float | None = None,
+                 crossplay_episodes: int = 20, command: str = "ecl report") -> Path:
+    """Write the report for the finished runs under `runs_dir`; returns the README path."""
+    runs_dir = Path(runs_dir)
+    if not runs_dir.is_dir():
+        raise ReportError(f"{runs_dir}: not a directory")
+    suite = _suite(runs_dir)
+    name = suite.get("name", runs_dir.name)
+    out = Path(out) if out is not None else Path("docs/results") / name
+    window = float(window if window is not None else suite.get("window", 0.5))
+    runs = find_runs(runs_dir)
+    if not runs:
+        raise ReportError(f"{runs_dir}: no finished runs (run directories with a DONE marker)")
+    out.mkdir(parents=True, exist_ok=True)
+    grouped = group(runs)
+    sections = {env: _section(env, grouped[env], window, out, crossplay_episodes)
+                for env in paper.ordered(list(grouped), paper.ENV_ORDER)}
+    (out / "configs").mkdir(exist_ok=True)
+    for r in runs:
+        shutil.copyfile(r.run_dir / "config.yaml", out / "configs" / f"{r.run_dir.name}.yaml")
+    if (runs_dir / "suite.yaml").exists():
+        shutil.copyfile(runs_dir / "suite.yaml", out / "suite.yaml")
+    now = git_commit()
+    unfinished = unfinished_runs(runs_dir)
+    (out / "results.json").write_text(json.dumps({"suite": name, "window": window, "commit": now,
+                                                  "runs": [r.run_dir.name for r in runs], "unfinished": unfinished,
+                                                  "sections": _jsonable(sections)}, indent=1))
+    commands = _commands(runs, _invocations(runs_dir), rel(command))
+    readme = out / "README.md"
+    readme.write_text(_readme(name, suite, sections, runs, window, commands, now, unfinished))
+    return readme

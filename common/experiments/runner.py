@@ -1,0 +1,299 @@
+"""Run a suite's grid as `ecl train` subprocesses, a few at a time, resumable, with one progress bar.
+
+    ecl experiment --suite configs/experiments/paper-mpe.yaml [--parallel 2] [--runs-dir runs/experiments]
+
+Each run is in one of three states, decided from its directory alone:
+- done:   a `DONE` marker whose total_steps reaches the suite budget -> skipped;
+- resume: a checkpoint (checkpoints/LATEST) but no DONE (interrupted, or the budget was raised) ->
+          `python -m common.cli train --resume RUN_DIR --set train.total_steps=BUDGET --no-progress`;
+- fresh:  nothing to resume (a leftover without a checkpoint is cleared first: its metrics would be appended to)
+          -> `python -m common.cli train --config CONFIG --set ... --run-id ID --no-progress`.
+A resumed run keeps the config.yaml it started with; only train.total_steps follows the suite's budget (raise
+the budget to extend finished runs). A run that exits 0 with its last checkpoint at the budget gets DONE (JSON:
+steps, commands, wall time, commit) and its older checkpoints are pruned. Child output goes to
+RUN_DIR/experiment.log. A suite-wide lock file stops a second `ecl experiment` on the same suite; on Ctrl-C or
+SIGTERM every child is ended by its pid, and a child whose runner dies (even by SIGKILL) gets SIGTERM.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import fcntl
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO
+
+from tqdm import tqdm
+
+from common import checkpoint as ckpt
+from common.experiments.provenance import git_commit
+from common.experiments.suite import RunSpec, Suite
+
+DONE = "DONE"
+LOG = "experiment.log"
+
+
+def read_done(run_dir: Path) -> dict | None:
+    path = run_dir / DONE
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def checkpoint_steps(run_dir: Path) -> int | None:
+    """Env steps of the run's latest checkpoint, or None if it has none."""
+    latest = ckpt.latest_checkpoint(run_dir / "checkpoints")
+    if latest is None:
+        return None
+    try:
+        return int(json.loads((latest / "trainer.json").read_text())["counters"]["env_steps"])
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+def run_state(run: RunSpec, budget: int) -> str:
+    done = read_done(run.run_dir)
+    if done is not None and done.get("total_steps", 0) >= budget:
+        return "done"
+    return "resume" if checkpoint_steps(run.run_dir) is not None else "fresh"
+
+
+def train_command(run: RunSpec, state: str, budget: int) -> list[str]:
+    base = [sys.executable, "-m", "common.cli", "train"]
+    if state == "resume":
+        return [*base, "--resume", str(run.run_dir), "--set", f"train.total_steps={budget}", "--no-progress"]
+    sets = [a for s in run.overrides for a in ("--set", s)]
+    return [*base, "--config", str(run.config), *sets, "--run-id", run.run_id, "--no-progress"]
+
+
+def end_process(proc: subprocess.Popen, grace_s: float = 10.0) -> None:
+    """SIGTERM this pid, then SIGKILL it if it has not exited after `grace_s`."""
+    if proc.poll() is not None:
+        return
+    proc.terminate()
+    try:
+        proc.wait(timeout=grace_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=grace_s)
+
+
+def prune_checkpoints(run_dir: Path) -> None:
+    """Keep only the checkpoint LATEST names (each holds the whole replay buffer; hundreds of MB)."""
+    root = run_dir / "checkpoints"
+    latest = ckpt.latest_checkpoint(root)
+    if latest is None:
+        return
+    for p in root.iterdir():
+        if p.is_dir() and p.name.startswith("step_") and p != latest:
+            shutil.rmtree(p, ignore_errors=True)
+
+
+@dataclass
+class Active:
+    run: RunSpec
+    state: str
+    command: list[str]
+    proc: subprocess.Popen
+    log: IO[str]
+    started: float = field(default_factory=time.monotonic)
+
+
+@dataclass
+class Outcome:
+    run_id: str
+    status: str  # done, skipped, failed, timeout
+    steps: int | None = None
+    wall_s: float = 0.0
+    returncode: int | None = None
+
+
+def _die_with_parent() -> None:
+    """In the child, before exec: get SIGTERM if the runner dies, even by SIGKILL (Linux prctl PR_SET_PDEATHSIG),
+    so no training run is left orphaned on the machine's two cores."""
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # 1 = PR_SET_PDEATHSIG
+
+
+def _start(run: RunSpec, state: str, budget: int) -> Active:
+    if state == "fresh" and run.run_dir.exists():
+        shutil.rmtree(run.run_dir)
+    done = run.run_dir / DONE
+    if done.exists():  # a DONE below the budget: the run is being extended
+        done.unlink()
+    run.run_dir.mkdir(parents=True, exist_ok=True)
+    command = train_command(run, state, budget)
+    log = open(run.run_dir / LOG, "a", buffering=1)  # noqa: SIM115 - closed in _finish
+    log.write(f"\n=== {time.strftime('%Y-%m-%d %H:%M:%S')} {state}: {' '.join(command)}\n")
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+                            preexec_fn=_die_with_parent if sys.platform == "linux" else None)
+    return Active(run, state, command, proc, log)
+
+
+def _write_done(a: Active, steps: int, wall_s: float, budget: int) -> None:
+    segments_path = a.run.run_dir / "segments.jsonl"
+    with open(segments_path, "a") as f:
+        f.write(json.dumps({"state": a.state, "command": a.command, "wall_s": round(wall_s, 2),
+                            "finished": time.strftime("%Y-%m-%dT%H:%M:%S"), **git_commit()}) + "\n")
+    segments = [json.loads(line) for line in segments_path.read_text().splitlines() if line.strip()]
+    done = {"total_steps": steps, "budget": budget, "wall_s": round(sum(s["wall_s"] for s in segments), 2),
+            "commands": [s["command"] for s in segments], "commit": segments[-1]["commit"],
+            "dirty": segments[-1]["dirty"], "finished": segments[-1]["finished"]}
+    ckpt.write_text_atomic(a.run.run_dir / DONE, json.dumps(done, indent=1))
+
+
+def _finish(a: Active, returncode: int | None, budget: int) -> Outcome:
+    """Close the log; on success (exit 0, checkpoint at the budget) write DONE and prune checkpoints."""
+    wall_s = time.monotonic() - a.started
+    a.log.close()
+    steps = checkpoint_steps(a.run.run_dir)
+    if returncode is None:
+        return Outcome(a.run.run_id, "timeout", steps, wall_s, None)
+    if returncode != 0 or steps is None or steps < budget:
+        return Outcome(a.run.run_id, "failed", steps, wall_s, returncode)
+    _write_done(a, steps, wall_s, budget)
+    prune_checkpoints(a.run.run_dir)
+    return Outcome(a.run.run_id, "done", steps, wall_s, 0)
+
+
+def _last_step(run_dir: Path) -> int:
+    """The env step of the last metrics row, read from the file's tail only."""
+    try:
+        with open(run_dir / "metrics.jsonl", "rb") as f:
+            f.seek(0, os.SEEK_END)
+            f.seek(max(0, f.tell() - 8192))
+            lines = f.read().decode(errors="replace").splitlines()
+        return int(json.loads(lines[-1])["step"]) if lines else 0
+    except (OSError, ValueError, KeyError, IndexError):
+        return 0
+
+
+def _describe(o: Outcome, run_dir: Path) -> str:
+    if o.status == "done":
+        return f"[done] {o.run_id}: {o.steps} steps in {o.wall_s:.0f} s"
+    tail = ""
+    log = run_dir / LOG
+    if log.exists():
+        tail = "\n    " + "\n    ".join(log.read_text(errors="replace").splitlines()[-5:])
+    return (f"[{o.status}] {o.run_id}: rc={o.returncode}, checkpoint at {o.steps} steps after {o.wall_s:.0f} s; "
+            f"log {log}{tail}")
+
+
+def _say(line: str) -> None:
+    """One line per event, printed above the progress bar (stdout, so it can be kept in a log)."""
+    tqdm.write(line, file=sys.stdout)
+
+
+class SuiteLocked(RuntimeError):
+    """Another `ecl experiment` holds this suite's lock file."""
+
+
+class Interrupted(Exception):
+    """SIGTERM or Ctrl-C arrived; the poll loop unwinds so every running child is ended by its pid."""
+
+
+def _raise_interrupted(signum: int, frame: object) -> None:
+    raise Interrupted(f"signal {signum}")
+
+
+@dataclass
+class SuiteRun:
+    """One invocation over a suite: the pool of running children and what became of each run."""
+
+    suite: Suite
+    runs_root: Path
+    parallel: int = 1
+    run_timeout_s: float | None = None
+    progress: bool = True
+    poll_s: float = 0.5
+    invocation: list[str] | None = None
+    """The command line that started this, recorded in <suite dir>/experiment.jsonl for the report."""
+    outcomes: list[Outcome] = field(default_factory=list)
+
+    def _postfix(self, running: dict[int, Active]) -> str:
+        budget = self.suite.budget
+        return " ".join(f"{a.run.run_id} {100 * _last_step(a.run.run_dir) / budget:.0f}%" for a in running.values())
+
+    def _poll(self, running: dict[int, Active], bar: tqdm) -> None:
+        for pid, a in list(running.items()):
+            rc = a.proc.poll()
+            overdue = self.run_timeout_s is not None and time.monotonic() - a.started > self.run_timeout_s
+            if rc is None and not overdue:
+                continue
+            if rc is None:
+                end_process(a.proc)
+            outcome = _finish(a, rc if not overdue else None, self.suite.budget)
+            del running[pid]
+            self.outcomes.append(outcome)
+            _say(_describe(outcome, a.run.run_dir))
+            bar.update(1)
+
+    def _loop(self, todo: deque[tuple[RunSpec, str]], bar: tqdm) -> None:
+        running: dict[int, Active] = {}
+        try:
+            while todo or running:
+                while todo and len(running) < self.parallel:
+                    run, state = todo.popleft()
+                    a = _start(run, state, self.suite.budget)
+                    running[a.proc.pid] = a
+                    _say(f"[start] {run.run_id} ({state})")
+                time.sleep(self.poll_s)
+                self._poll(running, bar)
+                bar.set_postfix_str(self._postfix(running), refresh=True)
+        except KeyboardInterrupt as exc:
+            raise Interrupted("Ctrl-C") from exc
+        finally:
+            for a in running.values():
+                end_process(a.proc)
+                a.log.close()
+            if running:
+                _say(f"[stopped] {', '.join(a.run.run_id for a in running.values())}: "
+                     "rerun the same command to resume from the last checkpoints")
+
+    def run(self) -> list[Outcome]:
+        """Run every run that is not done; returns one Outcome per run of the grid."""
+        root = self.runs_root / self.suite.name
+        root.mkdir(parents=True, exist_ok=True)
+        with open(root / ".lock", "w") as lock:
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError as exc:
+                raise SuiteLocked(f"another `ecl experiment` holds {root / '.lock'}") from exc
+            if self.suite.path is not None:
+                shutil.copyfile(self.suite.path, root / "suite.yaml")
+            if self.invocation is not None:
+                with open(root / "experiment.jsonl", "a") as f:
+                    f.write(json.dumps({"argv": self.invocation, "parallel": self.parallel,
+                                        "time": time.strftime("%Y-%m-%dT%H:%M:%S"), **git_commit()}) + "\n")
+            todo: deque[tuple[RunSpec, str]] = deque()
+            for run in self.suite.runs(self.runs_root):
+                state = run_state(run, self.suite.budget)
+                if state == "done":
+                    self.outcomes.append(Outcome(run.run_id, "skipped", read_done(run.run_dir)["total_steps"]))
+                else:
+                    todo.append((run, state))
+            total = len(todo) + len(self.outcomes)
+            with tqdm(total=total, initial=len(self.outcomes), unit="run", desc=self.suite.name,
+                      disable=not self.progress, file=sys.stderr, dynamic_ncols=True) as bar:
+                if self.outcomes:
+                    _say(f"[skip] {len(self.outcomes)} finished run(s) of {total}")
+                main = threading.current_thread() is threading.main_thread()
+                previous = signal.signal(signal.SIGTERM, _raise_interrupted) if main else None
+                try:
+                    self._loop(todo, bar)
+                finally:
+                    if main:
+                        signal.signal(signal.SIGTERM, previous)
+        return self.outcomes
