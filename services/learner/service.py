@@ -119,7 +119,7 @@ class Learner:
                 self.host.wait(0.2)
                 continue
             try:
-                req = SampleRequest(batch_size=self.cfg.algo.batch_size, beta=self.beta(), count=self.cfg.cluster.sample_count)
+                req = SampleRequest(self.cfg.algo.batch_size, self.beta(), count=self.cfg.cluster.sample_count)
                 params = encode_sample_request(req)
                 payload = query_one(self.host.session, self.host.keys.buffer_sample, params,
                                     timeout=self.cfg.cluster.sample_timeout_s)
