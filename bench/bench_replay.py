@@ -18,11 +18,11 @@ from __future__ import annotations
 import json
 import sys
 import time
-from dataclasses import dataclass
 
 import cpprb
 import numpy as np
 
+from common.config import ReplayConfig
 from common.replay import Table, make_table
 from common.spec import EnvSpec
 
@@ -39,19 +39,9 @@ BATCH = 256
 KINDS = ("uniform", "per", "clustered")
 
 
-@dataclass(frozen=True)
-class BenchCfg:
-    kind: str
-    capacity: int
-    alpha: float = 0.6
-    eps: float = 1e-6
-    n_strata: int = 8
-    recluster_every: int = 1000
-    cluster_fit_sample: int = 65536
-    kmeans_iters: int = 10
-    min_size_to_sample: int = 1
-    samples_per_insert: float | None = None
-    error_buffer: float | None = None
+def bench_cfg(kind: str, capacity: int) -> ReplayConfig:
+    """The project's replay config for `kind` at `capacity`, sampleable from the first row."""
+    return ReplayConfig(kind=kind, capacity=capacity, min_size_to_sample=1)
 
 
 def joint_batch(n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
@@ -110,7 +100,7 @@ def timed(fn, tds: np.ndarray) -> float:
 
 def compare(kind: str, capacity: int, rb, iters: int, rng: np.random.Generator) -> dict:
     """ms per sample+update for one of our samplers and cpprb, alternating in 8 chunks of `iters` rounds."""
-    table = make_table(BenchCfg(kind, capacity), SPEC)
+    table = make_table(bench_cfg(kind, capacity), SPEC)
     fill(capacity, rng, table.insert)
     slots = np.arange(capacity)
     table.update_priorities(slots, table.storage.generation[slots], rng.exponential(1.0, capacity) ** 2)
@@ -134,7 +124,7 @@ def compare(kind: str, capacity: int, rb, iters: int, rng: np.random.Generator) 
 
 def ingest(kind: str, rng: np.random.Generator, rows: int, capacity: int = 100_000) -> float:
     """Joint transitions per second inserted in batches of 100 (the batches are pre-built)."""
-    table = make_table(BenchCfg(kind, capacity), SPEC)
+    table = make_table(bench_cfg(kind, capacity), SPEC)
     pool = [joint_batch(100, rng) for _ in range(50)]
     t0 = time.perf_counter()
     for i in range(rows // 100):

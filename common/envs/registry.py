@@ -6,6 +6,7 @@ from typing import Any
 
 from common.config import EnvConfig
 from common.envs.adapter import StackedEnv
+from common.spec import EnvSpec
 
 
 def _mpe_teams(agents: list[str]) -> dict[str, tuple[str, ...]]:
@@ -49,3 +50,12 @@ def make_env(cfg: EnvConfig, max_cycles: int | None = None) -> StackedEnv:
     agents = list(raw.possible_agents)
     teams = _mpe_teams(agents) if cfg.name != "maccsp" else {"red": tuple(agents)}
     return StackedEnv(raw, cfg.name, teams, horizon)
+
+
+def env_spec(cfg: EnvConfig) -> EnvSpec:
+    """The spec of the configured env, for services that size things from it but never step it."""
+    env = make_env(cfg)
+    try:
+        return env.spec
+    finally:
+        env.close()

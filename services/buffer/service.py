@@ -29,7 +29,7 @@ import numpy as np
 import zenoh
 
 from common.config import RunConfig
-from common.envs import make_env
+from common.envs import env_spec
 from common.replay import Table, make_table
 from common.rerun_log import log_scalars, open_recording
 from common.wire import (
@@ -76,9 +76,7 @@ def validate_pacing(cfg: RunConfig) -> None:
 
 class Buffer:
     def __init__(self, host: ServiceHost, cfg: RunConfig) -> None:
-        env = make_env(cfg.env)
-        self.spec = env.spec
-        env.close()
+        self.spec = env_spec(cfg.env)
         self.host, self.cfg = host, cfg
         self.table = make_table(cfg.replay, self.spec)
         check_pacing(self.table, cfg)

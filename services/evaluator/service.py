@@ -36,7 +36,7 @@ import zenoh
 
 from common.acting import Policy
 from common.config import RunConfig
-from common.envs import make_env
+from common.envs import env_spec, make_env
 from common.learner import LearnerState, critic_values, make_learner
 from common.metrics import MetricsWriter
 from common.networks import StackedCritic
@@ -136,9 +136,7 @@ def check_request(req: EvalRequest) -> EvalRequest:
 class Evaluator:
     def __init__(self, host: ServiceHost, cfg: RunConfig) -> None:
         torch.set_num_threads(cfg.train.torch_threads)
-        env = make_env(cfg.env)
-        self.spec = env.spec
-        env.close()
+        self.spec = env_spec(cfg.env)
         self.host, self.cfg = host, cfg
         self.state = make_learner(self.spec, cfg.algo, cfg.seed)
         self.policy = Policy(self.state.actor, self.spec, cfg.explore, np.random.default_rng(cfg.seed))

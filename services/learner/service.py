@@ -28,7 +28,7 @@ import zenoh
 
 from common import checkpoint as ckpt
 from common.config import RunConfig
-from common.envs import make_env
+from common.envs import env_spec
 from common.learner import Batch, LearnerState, make_learner, update
 from common.rerun_log import log_scalars, open_recording
 from common.wire import (
@@ -66,9 +66,7 @@ def total_updates(cfg: RunConfig) -> int:
 class Learner:
     def __init__(self, host: ServiceHost, cfg: RunConfig) -> None:
         torch.set_num_threads(cfg.train.torch_threads)
-        env = make_env(cfg.env)
-        self.spec = env.spec
-        env.close()
+        self.spec = env_spec(cfg.env)
         self.host, self.cfg = host, cfg
         self.state = make_learner(self.spec, cfg.algo, cfg.seed)
         self.ckpt_root = host.run_dir / "learner" / "checkpoints"
