@@ -16,15 +16,19 @@
 # this budget would then be out of reach.)  The paper trained 2M rounds; 250k steps = 2500 episodes.
 # Disk and memory: the replay is 500k slots x 4 UAVs x 67 floats x 2 (obs, next_obs) ~ 1.1 GB, in RAM per run
 # and in every checkpoint; the runner keeps only a finished run's last checkpoint (~13 GB for the suite).
+# Budget used for the committed results: 30000 env steps per run (measured ~280 env steps/s per run when the
+# machine is quiet: ~2 min per run, ~12 min for the suite at --parallel 2), chosen to fit the session that
+# produced them; the arithmetic above is for a closer reproduction (budget 250000, ~2.2 h at --parallel 2).
 name: paper-maccsp
-budget: 250000
+budget: 30000
 envs: [maccsp]
 algorithms: [maddpg, matd3, permad3, ecl_mad3pg]
 seeds: [0, 1, 2]
 config: configs/maccsp/{algo}.yaml
 window: 0.5            # report: average reward over episodes in the last 50% of training (steps 125k-250k)
 overrides:
-  - train.eval_every=10000        # 25 evals (+ the final one): Q-vs-return and task-completion points
-  - train.eval_episodes=10
-  - train.checkpoint_every=50000  # each checkpoint writes ~1.1 GB; an interrupted run loses at most ~4 min
+  - train.eval_every=5000         # 6 evals: Q-vs-return and task-completion points
+  - train.eval_episodes=5
+  - train.checkpoint_every=10000
+  - replay.capacity=30000          # = the budget: FIFO never evicts, so this equals the 5e5 buffer and keeps checkpoints small
   - train.log_every_episodes=10
