@@ -95,6 +95,20 @@ def client(endpoint: str, timeout: float = 60.0) -> Iterator[Any]:
         cm.__exit__(None, None, None)
 
 
+def ecl(*args: str, timeout: float = 150) -> subprocess.CompletedProcess:
+    """Run the `ecl` command line in a subprocess (what `make up`/`make down` run), bounded in time."""
+    return subprocess.run([sys.executable, "-m", "common.cli", *args], cwd=ROOT, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
 def new_cluster(tmp: Path, config: str, overrides: list[str], run_id: str = "t") -> Cluster:
     tmp.mkdir(parents=True, exist_ok=True)
     return Cluster(run_id=run_id, runs_dir=tmp, port=free_tcp_port(), config=config, overrides=overrides)
@@ -113,4 +127,4 @@ def wait_until(check: Callable[[], bool], timeout: float, interval: float = 0.25
     raise AssertionError(f"timed out after {timeout} s waiting for {what or check} (last error: {last_exc})")
 
 
-__all__ = ["Cluster", "client", "new_cluster", "open_session", "wait_until"]
+__all__ = ["Cluster", "client", "ecl", "new_cluster", "open_session", "pid_alive", "wait_until"]

@@ -9,23 +9,13 @@ import time
 from pathlib import Path
 
 from common.zenoh_session import free_tcp_port
+from tests.cluster_util import ecl, pid_alive
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = ["replay.min_size_to_sample=200", "explore.warmup_steps=100", "cluster.exp_batch=25",
          "cluster.weights_every=10", "cluster.eval_every_s=2", "cluster.eval_episodes=1", "algo.batch_size=32"]
 
 
-def ecl(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "common.cli", *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout)
-
-
-def alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
 
 
 def test_up_status_down_leaves_no_process(tmp_path: Path) -> None:
@@ -51,12 +41,12 @@ def test_up_status_down_leaves_no_process(tmp_path: Path) -> None:
         pidfile = run_dir / "supervisord.pid" if run_dir else None
         sup = int(pidfile.read_text()) if pidfile and pidfile.exists() else 0
         deadline = time.monotonic() + 20
-        while any(alive(p) for p in pids) and time.monotonic() < deadline:
+        while any(pid_alive(p) for p in pids) and time.monotonic() < deadline:
             time.sleep(0.2)
         for p in pids:  # nothing may be left behind; kill as a last resort so the test run stays clean
-            if alive(p):
+            if pid_alive(p):
                 os.kill(p, 9)
     assert down.returncode == 0, down.stderr
-    assert not any(alive(p) for p in pids), "a service survived make down"
-    assert not sup or not alive(sup)
+    assert not any(pid_alive(p) for p in pids), "a service survived make down"
+    assert not sup or not pid_alive(sup)
     assert (run_dir / "config.yaml").exists() and list(run_dir.glob("*.rrd"))

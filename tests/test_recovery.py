@@ -28,7 +28,7 @@ from common.wire import decode_status
 from common.zenoh_session import QueryError, alive_members, free_tcp_port, query_one
 from services.buffer.persist import load_npz
 from services.ledger import ledgers_from_state
-from tests.cluster_util import client
+from tests.cluster_util import client, ecl, pid_alive
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = "configs/simple_adversary/ecl_mad3pg.yaml"
@@ -42,17 +42,6 @@ MEMBERS = ("router/0", "buffer/0", "learner/0", "evaluator/0", "rollout/w0", "ro
 FIGURES: dict[str, dict[str, Any]] = {}
 
 
-def ecl(*args: str, timeout: float = 150) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "common.cli", *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout)
-
-
-def alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
 
 
 class Supervised:
@@ -89,12 +78,12 @@ class Supervised:
 
     def kill(self, program: str, pid: int = 0) -> tuple[int, float]:
         pid = pid or self.pid(program)
-        assert pid and alive(pid), f"{program} is not running"
+        assert pid and pid_alive(pid), f"{program} is not running"
         os.kill(pid, signal.SIGKILL)
         return pid, time.monotonic()
 
     def restarted(self, program: str, old: int, timeout: float = 30.0) -> int:
-        new = until(lambda: (p := self.pid(program)) and p != old and alive(p) and p, timeout, f"{program} restart")
+        new = until(lambda: (p := self.pid(program)) and p != old and pid_alive(p) and p, timeout, f"{program} restart")
         return int(new)
 
     def log(self, name: str) -> str:
@@ -144,10 +133,10 @@ def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Supervised]:
     finally:
         down = ecl("down", "--runs-dir", str(runs), timeout=120)
         deadline = time.monotonic() + 20
-        while any(alive(p) for p in pids) and time.monotonic() < deadline:
+        while any(pid_alive(p) for p in pids) and time.monotonic() < deadline:
             time.sleep(0.2)
         for p in pids:
-            if alive(p):
+            if pid_alive(p):
                 os.kill(p, signal.SIGKILL)
         print(f"\n[recovery] figures: {FIGURES}")
         assert down.returncode == 0, down.stderr
