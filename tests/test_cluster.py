@@ -13,6 +13,8 @@ from pathlib import Path
 import msgpack
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from common.rerun_log import read_scalars
 from common.wire import (
@@ -122,6 +124,41 @@ def test_malformed_messages_and_queries_are_refused(cluster: Cluster) -> None:
         for svc, inst in SERVICES:
             assert cluster.procs[f"{svc}-{inst}"].poll() is None, f"{svc} died:\n{cluster.log(f'{svc}-{inst}')}"
         assert cluster.status(s, "buffer")["buffer_size"] > 0
+
+
+PAYLOADS = st.one_of(
+    st.binary(max_size=512),
+    st.builds(lambda d: msgpack.packb(d, use_bin_type=True),
+              st.dictionaries(st.sampled_from(["v", "type", "obs", "seq", "worker_id", "slots", "tensors", "x"]),
+                              st.one_of(st.integers(-2**40, 2**40), st.floats(allow_nan=True), st.text(max_size=8),
+                                        st.binary(max_size=32), st.none()), max_size=6)),
+)
+PARAMS = st.text(alphabet="abcdefghijklmnopqrstuvwxyz_=;0123456789.-", max_size=40)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(payload=PAYLOADS, params=PARAMS)
+def test_property_every_subscriber_and_queryable_survives_garbage(cluster: Cluster, payload: bytes,
+                                                                  params: str) -> None:
+    """Random bytes / random msgpack maps to every subscribed key; random parameters to every queryable: each
+    query gets an answer (a reply or an error reply, never silence), every bad message is counted, nobody dies."""
+    keys = cluster.keys
+    subscribed = [keys.exp("w0"), keys.exp("fuzz"), keys.buffer_priorities, keys.weights, keys.exp_ack("w0")]
+    queryables = [keys.buffer_sample, keys.weights_latest, keys.evaluator_eval, keys.exp_ack("w0"),
+                  keys.status("buffer", "0")]
+    with client(cluster.endpoint) as s:
+        before = cluster.status(s, "buffer")["rejected"]
+        for key in subscribed:
+            s.put(key, payload)
+        for key in queryables:
+            replies = list(s.get(f"{key}?{params}" if params else key, timeout=10.0))
+            assert len(replies) == 1, f"{key}?{params}: {len(replies)} replies"
+            if replies[0].err is not None:
+                assert replies[0].err.payload.to_bytes() != b"Timeout", f"{key}?{params} timed out"
+        wait_until(lambda: cluster.status(s, "buffer")["rejected"] >= before + 3, timeout=10,
+                   what="the buffer counting the garbage on exp/w0, exp/fuzz and priorities")
+    for name, proc in cluster.procs.items():
+        assert proc.poll() is None, f"{name} died:\n{cluster.log(name)}"
 
 
 def test_recordings_read_back(cluster: Cluster) -> None:
