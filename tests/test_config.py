@@ -61,3 +61,14 @@ def test_bad_file_names_the_key(tmp_path: Path) -> None:
     loop.write_text("extends: loop.yaml\n")
     with pytest.raises(ConfigError, match="extends itself"):
         load_config(loop)
+
+
+@pytest.mark.parametrize("service", ["router", "buffer", "learner", "rollout", "evaluator"])
+def test_every_service_refuses_a_bad_config_at_start_naming_the_key(service: str) -> None:
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", f"services.{service}", "--config",
+                          str(ROOT / "configs/simple_tag/ecl_mad3pg.yaml"), "--set", "cluster.exp_bach=5"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and "cluster.exp_bach: unknown key" in out.stderr, out.stderr
