@@ -22,19 +22,11 @@ import time
 import cpprb
 import numpy as np
 
-from common.config import ReplayConfig
+from common.config import EnvConfig, ReplayConfig
+from common.envs import env_spec
 from common.replay import Table, make_table
-from common.spec import EnvSpec
 
-SPEC = EnvSpec(
-    name="simple_tag",
-    agents=("adversary_0", "adversary_1", "adversary_2", "agent_0"),
-    obs_dims=(16, 16, 16, 14),
-    action_fields=(5,),
-    teams={"adversaries": ("adversary_0", "adversary_1", "adversary_2"), "agents": ("agent_0",)},
-    state_dim=62,
-    max_cycles=25,
-)
+SPEC = env_spec(EnvConfig("simple_tag"))  # the real simple_tag layout: 4 agents, obs 16/16/16/14, Discrete(5)
 BATCH = 256
 KINDS = ("uniform", "per", "clustered")
 

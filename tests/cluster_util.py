@@ -24,6 +24,18 @@ from common.zenoh_session import QueryError, free_tcp_port, open_session, query_
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def stop_process(proc: subprocess.Popen, timeout: float = 15.0) -> int:
+    """SIGTERM, wait up to `timeout`, then SIGKILL; the exit code (-9 when it had to be killed)."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+    try:
+        return proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=5)
+        return -9
+
+
 @dataclass
 class Cluster:
     run_id: str
@@ -56,15 +68,7 @@ class Cluster:
         return proc
 
     def stop(self, name: str, timeout: float = 15.0) -> int:
-        proc = self.procs.pop(name)
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-        try:
-            return proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=5)
-            return -9
+        return stop_process(self.procs.pop(name), timeout)
 
     def stop_all(self) -> dict[str, int]:
         return {name: self.stop(name) for name in list(self.procs)}
@@ -127,4 +131,4 @@ def wait_until(check: Callable[[], bool], timeout: float, interval: float = 0.25
     raise AssertionError(f"timed out after {timeout} s waiting for {what or check} (last error: {last_exc})")
 
 
-__all__ = ["Cluster", "client", "ecl", "new_cluster", "open_session", "pid_alive", "wait_until"]
+__all__ = ["Cluster", "client", "ecl", "new_cluster", "open_session", "pid_alive", "stop_process", "wait_until"]

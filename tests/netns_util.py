@@ -23,7 +23,6 @@ import os
 import queue
 import re
 import shutil
-import signal
 import subprocess
 import sys
 import threading
@@ -31,6 +30,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+from tests.cluster_util import stop_process
 
 ROOT = Path(__file__).resolve().parents[1]
 PREFIX = "ecltest"
@@ -131,18 +132,6 @@ class Topology:
         for ns in reversed(self.created):
             _ip("netns", "del", ns, check=False)
         self.created.clear()
-
-
-def stop_process(proc: subprocess.Popen, timeout: float = 15.0) -> int:
-    """SIGTERM, wait up to `timeout`, then SIGKILL; the exit code (-9 when it had to be killed)."""
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-    try:
-        return proc.wait(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait(timeout=5)
-        return -9
 
 
 # --- a zenoh client inside a namespace ------------------------------------------------------------------

@@ -38,6 +38,7 @@ from common.wire.validate import params_dict
 from common.zenoh_session import QueryError, free_tcp_port, open_session, query_one, reply_error
 from services.evaluator.client import EvaluationRefused, EvaluatorUnavailable, cli_main, evaluate, evaluate_params
 from services.learner.service import weight_tensors
+from tests.cluster_util import stop_process
 from tests.test_zenoh_loopback import wait_until
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -93,16 +94,6 @@ class Cluster:
 def child_env() -> dict[str, str]:
     """This environment without endpoint or viewer overrides, so the child uses exactly the test's router."""
     return {k: v for k, v in os.environ.items() if not (k.startswith("ECL_") and ("ZENOH" in k or "RERUN" in k))}
-
-
-def stop_process(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=10)
 
 
 def wait_for_evaluator(c: Cluster) -> None:
