@@ -48,7 +48,11 @@ class RingStorage:
         }
 
     def state_dict(self) -> dict[str, np.ndarray]:
-        out = {f"storage/{k}": col.copy() for k, col in self.columns.items()}
+        """Copies of the written rows only (up to the highest slot ever written: a table that is not yet full
+        saves what it holds, not its capacity), the full generation array and the size."""
+        written = np.flatnonzero(self.generation >= 0)
+        rows = int(written[-1]) + 1 if written.size else 0
+        out = {f"storage/{k}": col[:rows].copy() for k, col in self.columns.items()}
         out["storage/generation"] = self.generation.copy()
         out["storage/size"] = np.asarray(self.size, dtype=np.int64)
         return out
@@ -56,13 +60,18 @@ class RingStorage:
     def load_state_dict(self, d: dict[str, np.ndarray]) -> None:
         for key, col in self.columns.items():
             src = np.asarray(d[f"storage/{key}"])
-            if src.shape != col.shape or src.dtype != col.dtype:
+            if src.ndim != col.ndim or src.shape[0] > col.shape[0] or src.shape[1:] != col.shape[1:] \
+                    or src.dtype != col.dtype:
                 raise ValueError(
-                    f"storage/{key}: got {src.shape} {src.dtype}, expected {col.shape} {col.dtype}"
+                    f"storage/{key}: got {src.shape} {src.dtype}, expected at most {col.shape} {col.dtype}"
                 )
-            col[...] = src
+            col[: len(src)] = src
+            col[len(src) :] = 0
         gen = np.asarray(d["storage/generation"])
         if gen.shape != self.generation.shape:
             raise ValueError(f"storage/generation: got shape {gen.shape}, expected {self.generation.shape}")
+        written = np.flatnonzero(gen >= 0)
+        if written.size and int(written[-1]) >= len(np.asarray(d["storage/obs"])):
+            raise ValueError("storage: the generation array marks slots written that the saved rows do not hold")
         self.generation[...] = gen
         self.size = int(d["storage/size"])

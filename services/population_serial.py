@@ -1,0 +1,402 @@
+"""Population mode: S seeds of one configuration trained in one process, one stacked forward for all of them.
+
+    ecl train --config configs/simple_tag/matd3.yaml --seeds 0,1,2,3,4 [--run-ids a,b,c,d,e]
+    ecl train --resume runs/a --resume runs/b ...     (every member of the population, as `ecl experiment` does)
+
+What a member owns is what a single-seed run owns: its env (common/envs/members.py), exploration and sampling
+generators, replay table (with its own rate limiter, so the pacing is the cluster's knob,
+`replay.samples_per_insert`, per member), networks, Adam moments and noise generator (common/population.py),
+counters, evaluations, metrics.jsonl, .rrd recording and checkpoints, all in its own run directory in the
+layout `ecl report` reads. What the members share is the work: one actor forward acts for every member, one
+numpy step moves every vectorised env copy, and one stacked update trains every member
+(`update_population`), so the per-op dispatch that dominates small networks is paid once.
+
+The cadence is serial mode's: every `cluster.exp_batch` steps each member's new transitions go into its
+table, then the population updates while every member's rate limiter grants a batch; β follows the update
+count; a member is evaluated (greedy, `train.eval_episodes` episodes from the same eval seeds as serial mode)
+at the first episode end past each `train.eval_every` steps. A checkpoint is taken when every member is at
+an episode boundary (a member that ends an episode while one is due waits for the rest); every member's
+checkpoint carries the population `round`, and resuming takes the newest round every member holds, so a
+crash between two members' writes costs one interval, never a mixed state. A member at `train.total_steps`
+waits for the others.
+
+A member's numbers do not depend on which other members share its population, up to float rounding of the
+wider kernels (tests/test_population_serial.py); they are not the numbers of the same seed under `ecl train`
+alone, whose env resets, exploration draws and sample batches come from other streams.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections import deque
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import yaml
+
+from common import checkpoint as ckpt
+from common.acting import explore_actions, random_actions
+from common.config import ConfigError, RunConfig, to_dict
+from common.envs import make_env
+from common.envs.members import make_member_envs
+from common.learner import Batch, critic_values, make_learner
+from common.metrics import MetricsWriter
+from common.overestimation import measure
+from common.pacing import beta, check_pacing
+from common.population import (
+    check_population,
+    make_population,
+    member,
+    stack_batches,
+    stack_learners,
+    update_population,
+)
+from common.replay import Table
+from common.replay.factory import make_table
+from common.replay.schema import KEYS, LEARNER_KEYS
+from common.rerun_log import eval_scalars, log_scalars, open_recording, rrd_limits
+from common.runs import EVAL_SEED_BASE, primary_view
+
+ENGINE = "population"
+"""`engine` in a population checkpoint's trainer.json (serial mode's checkpoints have none)."""
+SHARED = ("env", "algo", "replay", "explore", "train", "cluster")
+"""Sections every member must share: shapes and maths (env, algo) and the lockstep cadence (the rest)."""
+MAX_UPDATES_PER_ROUND = 100_000
+
+
+def check_members(cfgs: list[RunConfig]) -> None:
+    """Refuse members that differ anywhere but seed, run_id and runs_dir, naming the first differing key."""
+    check_population(cfgs)
+    base = {k: v for k, v in to_dict(cfgs[0]).items() if k in SHARED}
+    for m, cfg in enumerate(cfgs[1:], start=1):
+        other = {k: v for k, v in to_dict(cfg).items() if k in SHARED}
+        for section in SHARED:
+            for key in sorted(set(base[section]) | set(other[section])):
+                a, b = base[section].get(key), other[section].get(key)
+                if a != b:
+                    raise ConfigError(f"{section}.{key}: population member {m} has {b!r}, member 0 {a!r}; "
+                                      "members may differ only in seed, run_id and runs_dir")
+    seeds = [c.seed for c in cfgs]
+    if len(set(seeds)) != len(seeds):
+        raise ConfigError(f"seed: population members need distinct seeds, got {seeds}")
+
+
+def member_env_seed(cfg: RunConfig) -> int:
+    """Member's env stream seed (the rollout worker w0's seed, so the two modes start from the same number)."""
+    return cfg.seed * 1009 + 77_371
+
+
+@dataclasses.dataclass
+class MemberCounters:
+    env_steps: int = 0
+    episodes: int = 0
+    last_checkpoint: int = 0
+    last_eval: int = 0
+    evals: int = 0
+
+
+class PopulationSerial:
+    """S runs in one process: `run()` trains every member to `train.total_steps`; `restore()` resumes."""
+
+    def __init__(self, cfgs: list[RunConfig], run_dirs: list[Path]) -> None:
+        if len(cfgs) != len(run_dirs):
+            raise ValueError(f"{len(cfgs)} configs for {len(run_dirs)} run directories")
+        if len({Path(d).resolve() for d in run_dirs}) != len(run_dirs):
+            raise ConfigError("run_id: population members need distinct run directories")
+        check_members(cfgs)
+        self.cfgs, self.run_dirs, self.cfg = cfgs, [Path(d) for d in run_dirs], cfgs[0]
+        for cfg, d in zip(cfgs, self.run_dirs, strict=True):
+            d.mkdir(parents=True, exist_ok=True)
+            (d / "config.yaml").write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
+        torch.set_num_threads(self.cfg.train.torch_threads)
+        self.envs = make_member_envs(self.cfg.env, [member_env_seed(c) for c in cfgs])
+        self.spec = self.envs.spec
+        self.pop = make_population(self.spec, cfgs)
+        self.tables: list[Table] = [make_table(c.replay, self.spec) for c in cfgs]
+        check_pacing(self.tables[0], self.cfg)
+        self.explore_rngs = [np.random.default_rng([c.seed, 1]) for c in cfgs]
+        self.sample_rngs = [np.random.default_rng(c.seed + 11) for c in cfgs]  # the buffer's generator
+        self.counters = [MemberCounters() for _ in cfgs]
+        self.episode_reward = np.zeros((len(cfgs), self.spec.n_agents))
+        self.recent: list[deque[np.ndarray]] = [deque(maxlen=100) for _ in cfgs]
+        self.last_metrics: list[dict[str, float]] = [{} for _ in cfgs]
+        self.steps_log: list[tuple[np.ndarray, ...]] = []  # per step: obs, act, rew, next_obs, term, trunc, active
+        self.pending: list[list[dict[str, np.ndarray]]] = [[] for _ in cfgs]  # chunks refused by a full limiter
+        self.checkpoint_due = False
+        self.round = 0
+        self.metrics = [MetricsWriter(d / "metrics.jsonl") for d in self.run_dirs]
+        self.recs: list[Any] = [None] * len(cfgs)
+        self.view = primary_view(self.cfg)
+        self.summaries: list[dict] = [{} for _ in cfgs]
+
+    @property
+    def size(self) -> int:
+        return len(self.cfgs)
+
+    def at_budget(self) -> np.ndarray:
+        return np.array([c.env_steps >= self.cfg.train.total_steps for c in self.counters])
+
+    # --- acting --------------------------------------------------------------------------------------
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, active: np.ndarray) -> np.ndarray:
+        """Every member's exploring actions [S, agents, fields] from one stacked actor forward."""
+        s, n = self.size, self.spec.n_agents
+        x = torch.from_numpy(np.ascontiguousarray(obs, np.float32)).reshape(s * n, 1, -1).to(self.pop.device)
+        logits = self.pop.actor(x).reshape(s, n, -1).cpu().numpy()
+        out = np.zeros((s, n, self.spec.n_fields), np.int64)
+        for k in np.flatnonzero(active):
+            rng = self.explore_rngs[k]
+            if self.counters[k].env_steps < self.cfg.explore.warmup_steps:
+                out[k] = random_actions(self.spec, rng)
+            else:
+                out[k] = explore_actions(logits[k], self.spec, self.cfg.explore, rng)
+        return out
+
+    def step(self) -> None:
+        """One joint step of every active member; inserts and updates every `cluster.exp_batch` steps."""
+        obs = self.envs.obs
+        active = ~self.envs.waiting
+        act = self.act(obs, active)
+        out = self.envs.step(act)
+        self.steps_log.append((obs, act, out.rew, out.next_obs, out.terminated, out.truncated, out.active))
+        self.episode_reward[out.active] += out.rew[out.active]
+        for k in np.flatnonzero(out.active):
+            self.counters[k].env_steps += 1
+        if len(self.steps_log) >= self.cfg.cluster.exp_batch:
+            self.flush()
+            self.learn()
+        for k in np.flatnonzero(out.done):
+            self.end_episode(int(k), out.infos[k])
+        if out.done.any():
+            self.envs.wait(out.done & (self.at_budget() | self.checkpoint_due))
+
+    # --- replay and updates --------------------------------------------------------------------------
+    def flush(self) -> None:
+        """Move the logged steps into each member's table (keeping what its rate limiter refuses, in order)."""
+        if self.steps_log:
+            cols = [np.stack(c) for c in zip(*self.steps_log, strict=True)]
+            self.steps_log = []
+            active = cols[-1]
+            for k in range(self.size):
+                rows = active[:, k]
+                if rows.any():
+                    self.pending[k].append({key: col[rows, k] for key, col in zip(KEYS, cols[:-1], strict=True)})
+        for k, table in enumerate(self.tables):
+            while self.pending[k] and table.can_insert(len(self.pending[k][0]["obs"])):
+                table.insert(self.pending[k].pop(0))
+
+    def learn(self) -> int:
+        """Update while every member's limiter grants a batch; per-member mean metrics. Returns the count."""
+        b, n = self.cfg.algo.batch_size, 0
+        sums: list[dict[str, float]] = [{} for _ in range(self.size)]
+        while n < MAX_UPDATES_PER_ROUND and all(t.can_sample(b) for t in self.tables):
+            bt = beta(self.cfg, self.pop.updates)
+            samples = [t.sample(b, rng, beta=bt) for t, rng in zip(self.tables, self.sample_rngs, strict=True)]
+            batch = stack_batches([Batch.from_numpy({k: s.data[k] for k in LEARNER_KEYS}, s.weights) for s in samples])
+            _, metrics, priorities = update_population(self.pop, batch)
+            if self.cfg.replay.kind != "uniform":
+                for t, s, p in zip(self.tables, samples, priorities, strict=True):
+                    t.update_priorities(s.slots, s.generations, p)
+            for acc, m in zip(sums, metrics, strict=True):
+                for key, v in m.items():
+                    acc[key] = acc.get(key, 0.0) + v
+            n += 1
+            self.flush()  # sampling made room: a refused chunk goes in before the next update
+        if n:
+            self.last_metrics = [{k: v / n for k, v in acc.items()} for acc in sums]
+            for m in self.last_metrics:
+                m["learner/updates"] = float(self.pop.updates)
+        return n
+
+    # --- episodes, evaluation ------------------------------------------------------------------------
+    def team_means(self, rewards: np.ndarray) -> dict[str, float]:
+        idx = {a: i for i, a in enumerate(self.spec.agents)}
+        return {t: float(np.mean([rewards[idx[a]] for a in m])) for t, m in self.spec.teams.items()}
+
+    def end_episode(self, k: int, info: dict[str, Any]) -> None:
+        c, rewards = self.counters[k], self.episode_reward[k].copy()
+        self.episode_reward[k] = 0.0
+        c.episodes += 1
+        self.recent[k].append(rewards)
+        extra = {} if info.get("task_completed") is None else {"task_completed": bool(info["task_completed"])}
+        self.metrics[k].write("episode", c.env_steps, episode=c.episodes, reward_per_team=self.team_means(rewards),
+                              reward_per_agent=dict(zip(self.spec.agents, rewards.tolist(), strict=True)), **extra)
+        if c.episodes % self.cfg.train.log_every_episodes == 0:
+            self.metrics[k].write("train", c.env_steps, **self.last_metrics[k])
+            if self.recs[k] is not None:
+                values = {f"reward/{t}": r for t, r in self.team_means(np.mean(self.recent[k], 0)).items()}
+                values.update({f"losses/{key.split('/')[-1]}": v for key, v in self.last_metrics[k].items()
+                               if key.startswith("losses/") and "grad" not in key})
+                log_scalars(self.recs[k], c.env_steps, values)
+        if c.env_steps - c.last_eval >= self.cfg.train.eval_every:
+            self.evaluate(k)
+        if c.env_steps - c.last_checkpoint >= self.cfg.train.checkpoint_every:
+            self.checkpoint_due = True
+
+    def evaluate(self, k: int) -> dict:
+        """Member k's greedy policy and critics measured as serial mode's evaluator measures them."""
+        c, cfg = self.counters[k], self.cfgs[k]
+        one = member(self.pop, k)
+        actor = one.actor
+
+        @torch.no_grad()
+        def greedy(obs: np.ndarray) -> np.ndarray:
+            from common.acting import greedy_from_logits
+
+            x = torch.from_numpy(np.asarray(obs, np.float32)).unsqueeze(1).to(one.device)
+            return greedy_from_logits(actor(x).squeeze(1).cpu().numpy(), self.spec)
+
+        m = measure(env_factory=lambda h: make_env(cfg.env, max_cycles=h), policy=greedy,
+                    q_fn=partial(critic_values, one), gamma=cfg.algo.gamma, horizon=cfg.env.max_cycles,
+                    episodes=cfg.train.eval_episodes, seed=EVAL_SEED_BASE + c.evals * 1000)
+        summary = m.summary()
+        rmse = {a: f["rmse"] for a, f in summary["q"][self.view].items()}
+        if self.recs[k] is not None:
+            log_scalars(self.recs[k], c.env_steps, eval_scalars(summary, self.view), timeline="step")
+        self.metrics[k].write("eval", c.env_steps, policy_version=int(self.pop.updates), view=self.view, rmse=rmse,
+                              **summary)
+        c.evals, c.last_eval = c.evals + 1, c.env_steps
+        self.summaries[k] = summary
+        return summary
+
+    # --- checkpoints ---------------------------------------------------------------------------------
+    def save(self) -> list[Path]:
+        """Every member's checkpoint, all at an episode boundary, tagged with this population round."""
+        self.flush()
+        while self.learn():  # the partial batch is learned from, as serial mode does before a checkpoint
+            pass
+        self.round += 1
+        paths = []
+        for k, (c, d) in enumerate(zip(self.counters, self.run_dirs, strict=True)):
+            c.last_checkpoint = c.env_steps
+            arrays = {**self.tables[k].state_dict(), **_pending_arrays(self.pending[k])}
+            meta = {"engine": ENGINE, "round": self.round, "members": [str(p) for p in self.run_dirs],
+                    "member": k, "counters": dataclasses.asdict(c),
+                    "explore_rng": self.explore_rngs[k].bit_generator.state,
+                    "sample_rng": self.sample_rngs[k].bit_generator.state, "env": self.envs.member_state(k),
+                    "recent": [r.tolist() for r in self.recent[k]], "last_metrics": self.last_metrics[k]}
+            tensors = member(self.pop, k).state_dict()
+            paths.append(ckpt.save_checkpoint(d / "checkpoints", f"step_{c.env_steps}", tensors, arrays, meta))
+        self.checkpoint_due = False
+        return paths
+
+    def restore(self, paths: list[Path]) -> None:
+        """Resume every member from its checkpoint of one round (`resume_points` finds them)."""
+        members, rounds = [], set()
+        for k, path in enumerate(paths):
+            tensors, arrays, meta = ckpt.load_checkpoint(path)
+            if meta.get("engine") != ENGINE:
+                raise ValueError(f"{path}: not a population checkpoint (resume it with `ecl train --resume`)")
+            rounds.add(int(meta["round"]))
+            one = make_learner(self.spec, self.cfgs[k].algo, self.cfgs[k].seed)
+            one.load_state_dict(tensors)
+            members.append(one)
+            self.tables[k].load_state_dict(arrays)
+            self.pending[k] = _pending_from(arrays)
+            self.counters[k] = MemberCounters(**meta["counters"])
+            self.explore_rngs[k].bit_generator.state = meta["explore_rng"]
+            self.sample_rngs[k].bit_generator.state = meta["sample_rng"]
+            self.envs.load_member_state(k, meta["env"])
+            self.recent[k] = deque((np.asarray(r) for r in meta["recent"]), maxlen=100)
+            self.last_metrics[k] = meta["last_metrics"]
+        if len(rounds) != 1:
+            raise ValueError(f"population checkpoints from different rounds {sorted(rounds)}: {paths}")
+        self.round = rounds.pop()
+        self.pop = stack_learners(self.cfg.algo, members)
+        self.envs.wait(self.at_budget())
+
+    # --- the run -------------------------------------------------------------------------------------
+    def run(self, progress: bool = True, rerun: bool = True) -> list[dict]:
+        """Train every member to `train.total_steps`; each member's final evaluation summary."""
+        from common.progress import ProgressBar
+
+        t = self.cfg.train
+        if rerun:
+            for k, d in enumerate(self.run_dirs):
+                path = d / ("train.rrd" if self.counters[k].env_steps == 0 and not (d / "train.rrd").exists()
+                            else f"train.resumed-{self.counters[k].env_steps}.rrd")
+                self.recs[k] = open_recording(path, d.name, self.spec.agents, tuple(self.spec.teams),
+                                              **rrd_limits(self.cfg.cluster))
+        done_steps = min(c.env_steps for c in self.counters)
+        bar = ProgressBar(t.total_steps, done_steps, enabled=progress)
+        try:
+            while True:
+                if self.envs.waiting.all():
+                    if self.at_budget().all():
+                        break
+                    self.save()
+                    self.envs.release()
+                    self.envs.wait(self.at_budget())
+                self.step()
+                low = min(c.env_steps for c in self.counters)
+                if progress and low // 1000 != done_steps // 1000:
+                    bar.update(low, sum(c.episodes for c in self.counters) // self.size,
+                               self.team_means(np.mean([np.mean(r, 0) for r in self.recent if r], 0)))
+                done_steps = low
+            for k, c in enumerate(self.counters):
+                if c.last_eval != c.env_steps or not self.summaries[k]:
+                    self.evaluate(k)
+            if any(c.last_checkpoint != c.env_steps for c in self.counters):
+                self.save()
+            return self.summaries
+        finally:
+            bar.close()
+            self.close()
+
+    def close(self) -> None:
+        for m in self.metrics:
+            m.close()
+        for k, rec in enumerate(self.recs):
+            if rec is not None:
+                rec.flush()
+                rec.disconnect()
+                self.recs[k] = None
+        self.envs.close()
+
+
+def _pending_arrays(chunks: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """Transitions a full rate limiter has not yet taken, as arrays for the checkpoint's npz."""
+    if not chunks:
+        return {}
+    return {f"pending/{k}": np.concatenate([c[k] for c in chunks]) for k in KEYS}
+
+
+def _pending_from(arrays: dict[str, np.ndarray]) -> list[dict[str, np.ndarray]]:
+    if "pending/obs" not in arrays:
+        return []
+    return [{k: np.asarray(arrays[f"pending/{k}"]) for k in KEYS}]
+
+
+def is_population_checkpoint(run_dir: Path) -> bool:
+    latest = ckpt.latest_checkpoint(Path(run_dir) / "checkpoints")
+    if latest is None:
+        return False
+    try:
+        return json.loads((latest / "trainer.json").read_text()).get("engine") == ENGINE
+    except (OSError, ValueError):
+        return False
+
+
+def resume_points(run_dirs: list[Path]) -> list[Path]:
+    """Each member's checkpoint of the newest population round that every member holds."""
+    by_member: list[dict[int, Path]] = []
+    for d in run_dirs:
+        found: dict[int, Path] = {}
+        root = Path(d) / "checkpoints"
+        for p in sorted(root.glob("step_*")) if root.is_dir() else []:
+            try:
+                meta = json.loads((p / "trainer.json").read_text())
+            except (OSError, ValueError):
+                continue
+            if meta.get("engine") == ENGINE:
+                found[int(meta["round"])] = p
+        by_member.append(found)
+    common = set.intersection(*(set(f) for f in by_member)) if by_member else set()
+    if not common:
+        raise ValueError(f"no population checkpoint round held by every member of {[str(d) for d in run_dirs]}")
+    best = max(common)
+    return [f[best] for f in by_member]

@@ -1,0 +1,119 @@
+"""Population mode: S seeds in one process, each member's run its own, resumable from any population round."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from common import checkpoint as ckpt
+from common.config import ConfigError, load_config
+from common.envs.members import ListMemberEnvs, VecMemberEnvs, make_member_envs
+from common.metrics import read_metrics
+from common.population import member
+from services.population_serial import PopulationSerial, resume_points
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["train.total_steps=600", "train.eval_every=300", "train.eval_episodes=1", "train.checkpoint_every=300",
+        "replay.min_size_to_sample=100", "algo.batch_size=32", "explore.warmup_steps=100", "replay.capacity=2000",
+        "replay.error_buffer=1000"]
+VEC = "env.kwargs.backend=vecmpe"
+
+
+def cfgs(seeds: list[int], *sets: str, config: str = "configs/simple_tag/ecl_mad3pg.yaml"):
+    return [load_config(ROOT / config, [*TINY, *sets, f"seed={s}"]) for s in seeds]
+
+
+def run(seeds: list[int], root: Path, *sets: str, **kw) -> PopulationSerial:
+    p = PopulationSerial(cfgs(seeds, *sets, **kw), [root / f"s{s}" for s in seeds])
+    p.run(progress=False, rerun=False)
+    return p
+
+
+def episodes(run_dir: Path) -> list[list[float]]:
+    return [list(r["reward_per_agent"].values()) for r in read_metrics(run_dir / "metrics.jsonl", "episode")]
+
+
+def params(p: PopulationSerial, k: int) -> list[torch.Tensor]:
+    one = member(p.pop, k)
+    return [t.detach().clone() for t in (*one.actor.parameters(), *one.critic.parameters())]
+
+
+def test_member_envs_pick_the_vectorised_copies_only_where_they_stay_in_step() -> None:
+    vec = cfgs([0], VEC)[0].env
+    assert isinstance(make_member_envs(vec, [1, 2]), VecMemberEnvs)
+    assert isinstance(make_member_envs(cfgs([0])[0].env, [1, 2]), ListMemberEnvs)  # mpe2 itself
+
+
+def test_a_member_does_not_depend_on_the_other_members(tmp_path: Path) -> None:
+    torch.set_num_threads(1)
+    trio = run([3, 4, 5], tmp_path / "trio", VEC)
+    alone = run([4], tmp_path / "alone", VEC)
+    a, b = episodes(tmp_path / "trio" / "s4"), episodes(tmp_path / "alone" / "s4")
+    assert len(a) == len(b) == 24 and trio.pop.updates == alone.pop.updates > 0
+    np.testing.assert_allclose(a, b, atol=1e-5)  # the same env draws, exploration and (to rounding) policy
+    for x, y in zip(params(trio, 1), params(alone, 0), strict=True):
+        torch.testing.assert_close(x, y, atol=1e-5, rtol=0)
+    others = episodes(tmp_path / "trio" / "s3")
+    assert not np.allclose(others, a), "members with different seeds saw the same episodes"
+    assert any(not torch.equal(x, y) for x, y in zip(params(trio, 0), params(trio, 1), strict=True))
+
+
+@pytest.mark.parametrize("backend", ["vecmpe", "mpe2"])
+def test_resumed_population_continues_exactly_as_an_uninterrupted_one(backend: str, tmp_path: Path) -> None:
+    torch.set_num_threads(1)
+    sets = [VEC] if backend == "vecmpe" else []
+    straight = run([0, 1], tmp_path / "straight", *sets)
+    first = run([0, 1], tmp_path / "split", *sets, "train.total_steps=300")
+    dirs = [tmp_path / "split" / "s0", tmp_path / "split" / "s1"]
+    resumed = PopulationSerial(cfgs([0, 1], *sets), dirs)
+    resumed.restore(resume_points(dirs))
+    assert [c.env_steps for c in resumed.counters] == [300, 300] and resumed.pop.updates == first.pop.updates
+    resumed.run(progress=False, rerun=False)
+    for k in range(2):
+        for x, y in zip(params(straight, k), params(resumed, k), strict=True):
+            assert torch.equal(x, y)
+        assert episodes(tmp_path / "straight" / f"s{k}") == episodes(dirs[k])
+        evals = read_metrics(dirs[k] / "metrics.jsonl", "eval")
+        assert [e["step"] for e in evals] == [300, 600]
+
+
+def test_members_that_end_episodes_apart_wait_for_each_other_at_a_checkpoint(tmp_path: Path) -> None:
+    """MACCSP episodes end early and at different steps: members are checkpointed at their own boundaries."""
+    sets = ["train.total_steps=400", "train.checkpoint_every=150", "train.eval_every=400", "replay.error_buffer=5000"]
+    p = run([0, 1, 2], tmp_path, *sets, config="configs/maccsp/ecl_mad3pg.yaml")
+    for k in range(3):
+        rows = read_metrics(tmp_path / f"s{k}" / "metrics.jsonl", "episode")
+        assert p.counters[k].env_steps == rows[-1]["step"] >= 400  # ends at its first boundary past the budget
+        root = tmp_path / f"s{k}" / "checkpoints"
+        metas = [json.loads((d / "trainer.json").read_text()) for d in root.glob("step_*")]
+        assert {m["round"] for m in metas} == {p.round - 1, p.round}  # two rounds kept, the same in every member
+        assert all(m["counters"]["env_steps"] in {r["step"] for r in rows} for m in metas)  # at its own boundaries
+
+
+def test_resume_takes_the_newest_round_every_member_holds(tmp_path: Path) -> None:
+    run([0, 1], tmp_path, VEC, "train.checkpoint_every=100", "train.total_steps=300")
+    dirs = [tmp_path / "s0", tmp_path / "s1"]
+    newest = resume_points(dirs)
+    latest = ckpt.latest_checkpoint(dirs[1] / "checkpoints")
+    shutil.rmtree(latest)  # member 1 died while writing the newest round
+    (dirs[1] / "checkpoints" / "LATEST").unlink()
+    points = resume_points(dirs)
+    rounds = [json.loads((p / "trainer.json").read_text())["round"] for p in points]
+    assert rounds[0] == rounds[1] == json.loads((newest[0] / "trainer.json").read_text())["round"] - 1
+
+
+def test_members_that_differ_beyond_the_seed_are_refused_naming_the_key(tmp_path: Path) -> None:
+    a = cfgs([0])[0]
+    b = load_config(ROOT / "configs/simple_tag/ecl_mad3pg.yaml", [*TINY, "seed=1", "algo.gamma=0.9"])
+    with pytest.raises(ConfigError, match="algo.gamma"):
+        PopulationSerial([a, b], [tmp_path / "a", tmp_path / "b"])
+    with pytest.raises(ConfigError, match="distinct seeds"):
+        PopulationSerial([a, a], [tmp_path / "a", tmp_path / "b"])
+    c = load_config(ROOT / "configs/simple_tag/ecl_mad3pg.yaml", [*TINY, "seed=1", "replay.capacity=3000"])
+    with pytest.raises(ConfigError, match="replay.capacity"):
+        PopulationSerial([a, c], [tmp_path / "a", tmp_path / "c"])
