@@ -87,3 +87,42 @@ def load_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray], 
         arrays = {k: z[k] for k in z.files}
     meta = json.loads((path / "trainer.json").read_text())
     return tensors, arrays, meta
+
+
+POPULATION_ENGINE = "population"
+"""`engine` in the trainer.json of a population member's checkpoint (serial mode's checkpoints have none)."""
+
+
+def _meta(path: Path) -> dict[str, Any] | None:
+    try:
+        return json.loads((path / "trainer.json").read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def is_population_checkpoint(run_dir: Path) -> bool:
+    """Whether the run's latest checkpoint was written by a population (so it resumes as one)."""
+    latest = latest_checkpoint(Path(run_dir) / "checkpoints")
+    meta = _meta(latest) if latest is not None else None
+    return meta is not None and meta.get("engine") == POPULATION_ENGINE
+
+
+def population_rounds(run_dir: Path) -> dict[int, Path]:
+    """Population round -> that round's checkpoint directory, for every population checkpoint of a run."""
+    root, found = Path(run_dir) / "checkpoints", {}
+    for p in sorted(root.glob("step_*")) if root.is_dir() else []:
+        meta = _meta(p)
+        if meta is not None and meta.get("engine") == POPULATION_ENGINE:
+            found[int(meta["round"])] = p
+    return found
+
+
+def resume_points(run_dirs: list[Path]) -> list[Path]:
+    """Each member's checkpoint of the newest population round every member holds (a crash between two
+    members' writes leaves the newest round incomplete; the one before is still kept by every member)."""
+    rounds = [population_rounds(d) for d in run_dirs]
+    common = set.intersection(*(set(r) for r in rounds)) if rounds else set()
+    if not common:
+        raise ValueError(f"no population checkpoint round held by every member of {[str(d) for d in run_dirs]}")
+    best = max(common)
+    return [r[best] for r in rounds]

@@ -2,6 +2,8 @@
 
     ecl train --config FILE [--set dotted.key=value ...] [--run-id ID] [--no-progress] [--json]
     ecl train --resume RUN_DIR [--set train.total_steps=N]
+    ecl train --config FILE --seeds 0,1,2,3,4 [--run-ids a,b,c,d,e]   (a population: one process, all seeds)
+    ecl train --resume RUN_DIR_0 --resume RUN_DIR_1 ...               (every member of a population)
     ecl train --help-config                      (every config key: type, default, range, description)
     ecl router|buffer|learner|rollout|evaluator --config FILE [--set k=v] [--instance ID]
     ecl up [--config FILE] [--workers N] | ecl down | ecl status [--json | --verbose] | ecl logs
@@ -20,6 +22,59 @@ from pathlib import Path
 from common.config import ConfigError, RunConfig, from_dict, load_config
 
 
+def _population(args: argparse.Namespace) -> int:
+    """`ecl train --seeds` (a fresh population) or several `--resume` directories (a population resumed)."""
+    import yaml
+
+    from common.checkpoint import resume_points
+    from common.config import apply_overrides, to_dict
+    from common.runs import default_run_id
+    from services.population_serial import PopulationSerial
+
+    if args.resume:
+        dirs = [Path(d) for d in args.resume]
+        cfgs = [from_dict(RunConfig, apply_overrides(yaml.safe_load((d / "config.yaml").read_text()), args.set))
+                for d in dirs]
+    else:
+        if not args.config:
+            print("ecl train: --seeds needs --config FILE", file=sys.stderr)
+            return 2
+        try:
+            seeds = [int(x) for x in args.seeds.split(",") if x.strip()]
+        except ValueError:
+            print(f"ecl train: --seeds must be comma-separated ints, got {args.seeds!r}", file=sys.stderr)
+            return 2
+        ids = [x for x in args.run_ids.split(",") if x.strip()] if args.run_ids else []
+        if ids and len(ids) != len(seeds):
+            print(f"ecl train: {len(ids)} --run-ids for {len(seeds)} --seeds", file=sys.stderr)
+            return 2
+        cfgs = []
+        for k, seed in enumerate(seeds):
+            cfg = load_config(args.config, [*args.set, f"seed={seed}"])
+            cfgs.append(from_dict(RunConfig, {**to_dict(cfg), "run_id": ids[k] if ids else default_run_id(cfg)}))
+        dirs = [Path(c.runs_dir) / c.run_id for c in cfgs]
+    trainer = PopulationSerial(cfgs, dirs)
+    if args.resume:
+        try:
+            points = resume_points(dirs)
+        except ValueError as exc:
+            print(f"ecl train: {exc}", file=sys.stderr)
+            return 2
+        trainer.restore(points)
+        print(f"resumed {len(dirs)} members at env steps {[c.env_steps for c in trainer.counters]}", file=sys.stderr)
+    print(f"run directories: {' '.join(str(d) for d in dirs)}", file=sys.stderr)
+    summaries = trainer.run(progress=not args.no_progress)
+    if args.json:
+        print(json.dumps([{"run_dir": str(d), "env_steps": c.env_steps, "final_eval": s}
+                          for d, c, s in zip(dirs, trainer.counters, summaries, strict=True)], indent=1))
+    else:
+        from common.progress import train_summary
+
+        for d, c, s in zip(dirs, trainer.counters, summaries, strict=True):
+            print(train_summary(d, c.env_steps, s))
+    return 0
+
+
 def _train(args: argparse.Namespace) -> int:
     from common import checkpoint as ckpt
     from common.config import apply_overrides, to_dict
@@ -31,8 +86,14 @@ def _train(args: argparse.Namespace) -> int:
 
         print(format_help_config())
         return 0
+    if args.seeds or len(args.resume) > 1:
+        return _population(args)
     if args.resume:
-        run_dir = Path(args.resume)
+        from common.checkpoint import is_population_checkpoint
+
+        run_dir = Path(args.resume[0])
+        if is_population_checkpoint(run_dir):
+            return _population(args)
         import yaml
 
         data = yaml.safe_load((run_dir / "config.yaml").read_text())
@@ -143,7 +204,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_cluster_commands(sub)
     train = sub.add_parser("train", help="single-process training (no network)")
     train.add_argument("--config", help="YAML config, e.g. configs/simple_tag/ecl_mad3pg.yaml")
-    train.add_argument("--resume", help="run directory to continue from its latest checkpoint")
+    train.add_argument("--resume", action="append", default=[],
+                       help="run directory to continue from its latest checkpoint (repeat for a population)")
+    train.add_argument("--seeds", default="", help="comma-separated seeds: train them as one population")
+    train.add_argument("--run-ids", default="", help="comma-separated run ids, one per --seeds entry")
     train.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                        help="override a config value, e.g. --set algo.gamma=0.9 (repeatable)")
     train.add_argument("--run-id", default="", help="run directory name under runs_dir")

@@ -28,7 +28,6 @@ alone, whose env resets, exploration draws and sample batches come from other st
 from __future__ import annotations
 
 import dataclasses
-import json
 from collections import deque
 from functools import partial
 from pathlib import Path
@@ -61,8 +60,7 @@ from common.replay.schema import KEYS, LEARNER_KEYS
 from common.rerun_log import eval_scalars, log_scalars, open_recording, rrd_limits
 from common.runs import EVAL_SEED_BASE, primary_view
 
-ENGINE = "population"
-"""`engine` in a population checkpoint's trainer.json (serial mode's checkpoints have none)."""
+ENGINE = ckpt.POPULATION_ENGINE
 SHARED = ("env", "algo", "replay", "explore", "train", "cluster")
 """Sections every member must share: shapes and maths (env, algo) and the lockstep cadence (the rest)."""
 MAX_UPDATES_PER_ROUND = 100_000
@@ -369,34 +367,3 @@ def _pending_from(arrays: dict[str, np.ndarray]) -> list[dict[str, np.ndarray]]:
     if "pending/obs" not in arrays:
         return []
     return [{k: np.asarray(arrays[f"pending/{k}"]) for k in KEYS}]
-
-
-def is_population_checkpoint(run_dir: Path) -> bool:
-    latest = ckpt.latest_checkpoint(Path(run_dir) / "checkpoints")
-    if latest is None:
-        return False
-    try:
-        return json.loads((latest / "trainer.json").read_text()).get("engine") == ENGINE
-    except (OSError, ValueError):
-        return False
-
-
-def resume_points(run_dirs: list[Path]) -> list[Path]:
-    """Each member's checkpoint of the newest population round that every member holds."""
-    by_member: list[dict[int, Path]] = []
-    for d in run_dirs:
-        found: dict[int, Path] = {}
-        root = Path(d) / "checkpoints"
-        for p in sorted(root.glob("step_*")) if root.is_dir() else []:
-            try:
-                meta = json.loads((p / "trainer.json").read_text())
-            except (OSError, ValueError):
-                continue
-            if meta.get("engine") == ENGINE:
-                found[int(meta["round"])] = p
-        by_member.append(found)
-    common = set.intersection(*(set(f) for f in by_member)) if by_member else set()
-    if not common:
-        raise ValueError(f"no population checkpoint round held by every member of {[str(d) for d in run_dirs]}")
-    best = max(common)
-    return [f[best] for f in by_member]

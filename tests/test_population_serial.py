@@ -11,11 +11,12 @@ import pytest
 import torch
 
 from common import checkpoint as ckpt
+from common.checkpoint import resume_points
 from common.config import ConfigError, load_config
 from common.envs.members import ListMemberEnvs, VecMemberEnvs, make_member_envs
 from common.metrics import read_metrics
 from common.population import member
-from services.population_serial import PopulationSerial, resume_points
+from services.population_serial import PopulationSerial
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["train.total_steps=600", "train.eval_every=300", "train.eval_episodes=1", "train.checkpoint_every=300",

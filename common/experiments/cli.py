@@ -41,7 +41,7 @@ def _experiment_command(args: argparse.Namespace) -> list[str]:
 def experiment(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from common.experiments.runner import Interrupted, SuiteLocked, SuiteRun, run_state, train_command
+    from common.experiments.runner import Interrupted, SuiteLocked, SuiteRun, job_command, plan_jobs, run_state
     from common.experiments.suite import load_suite
 
     if args.parallel < 1:
@@ -54,10 +54,12 @@ def experiment(args: argparse.Namespace) -> int:
     runs_root = Path(args.runs_dir)
     suite.check(runs_root)  # ConfigError (exit 2) before anything starts
     if args.dry_run:
-        for run in suite.runs(runs_root):
-            state = run_state(run, suite.budget)
-            print(f"{run.run_id}: {state}" + ("" if state == "done" else
-                                              f": {' '.join(train_command(run, state, suite.budget))}"))
+        states = [(run, run_state(run, suite.budget)) for run in suite.runs(runs_root)]
+        for run, state in states:
+            if state == "done":
+                print(f"{run.run_id}: done")
+        for job in plan_jobs([(r, s) for r, s in states if s != "done"], suite.engine == "population"):
+            print(f"{job.name}: {job.state}: {' '.join(job_command(job, suite.budget))}")
         return 0
     try:
         outcomes = SuiteRun(suite, runs_root, parallel=args.parallel, run_timeout_s=args.run_timeout,

@@ -8,6 +8,13 @@ Each run is in one of three states, decided from its directory alone:
           `python -m services.cli train --resume RUN_DIR --set train.total_steps=BUDGET --no-progress`;
 - fresh:  nothing to resume (a leftover without a checkpoint is cleared first: its metrics would be appended to)
           -> `python -m services.cli train --config CONFIG --set ... --run-id ID --no-progress`.
+With `engine: population` in the suite a job is one (env, variant) with all its seeds that share a state, trained
+by one process as a population (services/population_serial.py):
+- fresh:  `python -m services.cli train --config CONFIG --set ... --seeds 0,1,2 --run-ids ID0,ID1,ID2 --no-progress`;
+- resume: `python -m services.cli train --resume RUN_DIR_0 --resume RUN_DIR_1 ... --set train.total_steps=BUDGET`
+          (every member from the newest checkpoint round they all hold); members that cannot be resumed
+          together resume one by one.
+Its output goes to the first member's experiment.log; each member gets its own DONE. `--parallel` counts jobs.
 A resumed run keeps the config.yaml it started with; only train.total_steps follows the suite's budget (raise
 the budget to extend finished runs). A run that exits 0 with its last checkpoint at the budget gets DONE (JSON:
 variant, steps, commands, wall time, commit) and its older checkpoints are pruned. Child output goes to
@@ -77,6 +84,54 @@ def train_command(run: RunSpec, state: str, budget: int) -> list[str]:
     return [*base, "--config", str(run.config), *sets, "--run-id", run.run_id, "--no-progress"]
 
 
+@dataclass(frozen=True)
+class Job:
+    """What one child process trains: one run (serial engine) or a population of one variant's seeds."""
+
+    runs: tuple[RunSpec, ...]
+    state: str  # fresh or resume
+    population: bool = False
+
+    @property
+    def name(self) -> str:
+        if len(self.runs) == 1:
+            return self.runs[0].run_id
+        r = self.runs[0]
+        return f"{r.env}__{r.variant or r.algo}__s{','.join(str(x.seed) for x in self.runs)}"
+
+
+def job_command(job: Job, budget: int) -> list[str]:
+    if not job.population:
+        return train_command(job.runs[0], job.state, budget)
+    base = [sys.executable, "-m", "services.cli", "train"]
+    if job.state == "resume":
+        dirs = [a for r in job.runs for a in ("--resume", str(r.run_dir))]
+        return [*base, *dirs, "--set", f"train.total_steps={budget}", "--no-progress"]
+    first = job.runs[0]
+    sets = [a for s in first.overrides if not s.startswith("seed=") for a in ("--set", s)]
+    return [*base, "--config", str(first.config), *sets, "--seeds", ",".join(str(r.seed) for r in job.runs),
+            "--run-ids", ",".join(r.run_id for r in job.runs), "--no-progress"]
+
+
+def plan_jobs(runs: list[tuple[RunSpec, str]], population: bool) -> list[Job]:
+    """Group the runs that are not done into jobs: each alone, or per (env, variant) and state as populations."""
+    if not population:
+        return [Job((run,), state) for run, state in runs]
+    groups: dict[tuple[str, str, str], list[RunSpec]] = {}
+    for run, state in runs:
+        groups.setdefault((run.env, run.variant or run.algo, state), []).append(run)
+    jobs = []
+    for (_, _, state), members in groups.items():
+        if state == "resume" and len(members) > 1:
+            try:
+                ckpt.resume_points([m.run_dir for m in members])
+            except ValueError:  # not one population's checkpoints: each resumes alone
+                jobs.extend(Job((m,), state, ckpt.is_population_checkpoint(m.run_dir)) for m in members)
+                continue
+        jobs.append(Job(tuple(members), state, True))
+    return jobs
+
+
 def end_process(proc: subprocess.Popen, grace_s: float = 10.0) -> None:
     """SIGTERM this pid, then SIGKILL it if it has not exited after `grace_s`."""
     if proc.poll() is not None:
@@ -102,12 +157,15 @@ def prune_checkpoints(run_dir: Path) -> None:
 
 @dataclass
 class Active:
-    run: RunSpec
-    state: str
+    job: Job
     command: list[str]
     proc: subprocess.Popen
     log: IO[str]
     started: float = field(default_factory=time.monotonic)
+
+    @property
+    def state(self) -> str:
+        return self.job.state
 
 
 @dataclass
@@ -126,47 +184,57 @@ def _die_with_parent() -> None:
         ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # 1 = PR_SET_PDEATHSIG
 
 
-def _start(run: RunSpec, state: str, budget: int) -> Active:
-    if state == "fresh" and run.run_dir.exists():
-        shutil.rmtree(run.run_dir)
-    done = run.run_dir / DONE
-    if done.exists():  # a DONE below the budget: the run is being extended
-        done.unlink()
-    run.run_dir.mkdir(parents=True, exist_ok=True)
-    command = train_command(run, state, budget)
-    log = open(run.run_dir / LOG, "a", buffering=1)  # noqa: SIM115 - closed in _finish
-    log.write(f"\n=== {time.strftime('%Y-%m-%d %H:%M:%S')} {state}: {' '.join(command)}\n")
+def _start(job: Job, budget: int) -> Active:
+    for run in job.runs:
+        if job.state == "fresh" and run.run_dir.exists():
+            shutil.rmtree(run.run_dir)
+        done = run.run_dir / DONE
+        if done.exists():  # a DONE below the budget: the run is being extended
+            done.unlink()
+        run.run_dir.mkdir(parents=True, exist_ok=True)
+    command = job_command(job, budget)
+    head = f"\n=== {time.strftime('%Y-%m-%d %H:%M:%S')} {job.state}: {' '.join(command)}\n"
+    for run in job.runs[1:]:
+        with open(run.run_dir / LOG, "a") as f:
+            f.write(head + f"(population job: its output is in {job.runs[0].run_dir / LOG})\n")
+    log = open(job.runs[0].run_dir / LOG, "a", buffering=1)  # noqa: SIM115 - closed in _finish
+    log.write(head)
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
                             preexec_fn=_die_with_parent if sys.platform == "linux" else None)
-    return Active(run, state, command, proc, log)
+    return Active(job, command, proc, log)
 
 
-def _write_done(a: Active, steps: int, wall_s: float, budget: int) -> None:
-    segments_path = a.run.run_dir / "segments.jsonl"
+def _write_done(a: Active, run: RunSpec, steps: int, wall_s: float, budget: int) -> None:
+    segments_path = run.run_dir / "segments.jsonl"
     with open(segments_path, "a") as f:
         f.write(json.dumps({"state": a.state, "command": a.command, "wall_s": round(wall_s, 2),
                             "finished": time.strftime("%Y-%m-%dT%H:%M:%S"), **git_commit()}) + "\n")
     segments = [json.loads(line) for line in segments_path.read_text().splitlines() if line.strip()]
-    done = {"total_steps": steps, "budget": budget, "variant": a.run.variant or a.run.algo,
+    done = {"total_steps": steps, "budget": budget, "variant": run.variant or run.algo,
             "wall_s": round(sum(s["wall_s"] for s in segments), 2),
             "commands": [s["command"] for s in segments], "commit": segments[-1]["commit"],
-            "dirty": segments[-1]["dirty"], "finished": segments[-1]["finished"]}
-    ckpt.write_text_atomic(a.run.run_dir / DONE, json.dumps(done, indent=1))
+            "dirty": segments[-1]["dirty"], "finished": segments[-1]["finished"],
+            "engine": "population" if a.job.population else "serial", "population": [r.run_id for r in a.job.runs]}
+    ckpt.write_text_atomic(run.run_dir / DONE, json.dumps(done, indent=1))
 
 
-def _finish(a: Active, returncode: int | None, budget: int) -> Outcome:
-    """Close the log; on success (exit 0, checkpoint at the budget) write DONE and prune checkpoints."""
+def _finish(a: Active, returncode: int | None, budget: int) -> list[Outcome]:
+    """Close the log; for each run, on success (exit 0, checkpoint at the budget) write DONE, prune checkpoints."""
     wall_s = time.monotonic() - a.started
     a.log.close()
-    steps = checkpoint_steps(a.run.run_dir)
-    if returncode is None:
-        return Outcome(a.run.run_id, "timeout", steps, wall_s, None)
-    if returncode != 0 or steps is None or steps < budget:
-        return Outcome(a.run.run_id, "failed", steps, wall_s, returncode)
-    _write_done(a, steps, wall_s, budget)
-    prune_checkpoints(a.run.run_dir)
-    return Outcome(a.run.run_id, "done", steps, wall_s, 0)
+    out = []
+    for run in a.job.runs:
+        steps = checkpoint_steps(run.run_dir)
+        if returncode is None:
+            out.append(Outcome(run.run_id, "timeout", steps, wall_s, None))
+        elif returncode != 0 or steps is None or steps < budget:
+            out.append(Outcome(run.run_id, "failed", steps, wall_s, returncode))
+        else:
+            _write_done(a, run, steps, wall_s, budget)
+            prune_checkpoints(run.run_dir)
+            out.append(Outcome(run.run_id, "done", steps, wall_s, 0))
+    return out
 
 
 def _last_step(run_dir: Path) -> int:
@@ -181,11 +249,11 @@ def _last_step(run_dir: Path) -> int:
         return 0
 
 
-def _describe(o: Outcome, run_dir: Path) -> str:
+def _describe(o: Outcome, run_dir: Path, log_dir: Path | None = None) -> str:
     if o.status == "done":
         return f"[done] {o.run_id}: {o.steps} steps in {o.wall_s:.0f} s"
     tail = ""
-    log = run_dir / LOG
+    log = (log_dir or run_dir) / LOG
     if log.exists():
         tail = "\n    " + "\n    ".join(log.read_text(errors="replace").splitlines()[-5:])
     return (f"[{o.status}] {o.run_id}: rc={o.returncode}, checkpoint at {o.steps} steps after {o.wall_s:.0f} s; "
@@ -225,7 +293,8 @@ class SuiteRun:
 
     def _postfix(self, running: dict[int, Active]) -> str:
         budget = self.suite.budget
-        return " ".join(f"{a.run.run_id} {100 * _last_step(a.run.run_dir) / budget:.0f}%" for a in running.values())
+        return " ".join(f"{a.job.name} {100 * _last_step(a.job.runs[0].run_dir) / budget:.0f}%"
+                        for a in running.values())
 
     def _poll(self, running: dict[int, Active], bar: tqdm) -> None:
         for pid, a in list(running.items()):
@@ -235,21 +304,22 @@ class SuiteRun:
                 continue
             if rc is None:
                 end_process(a.proc)
-            outcome = _finish(a, rc if not overdue else None, self.suite.budget)
             del running[pid]
-            self.outcomes.append(outcome)
-            _say(_describe(outcome, a.run.run_dir))
-            bar.update(1)
+            for run, outcome in zip(a.job.runs, _finish(a, rc if not overdue else None, self.suite.budget),
+                                    strict=True):
+                self.outcomes.append(outcome)
+                _say(_describe(outcome, run.run_dir, a.job.runs[0].run_dir))
+                bar.update(1)
 
-    def _loop(self, todo: deque[tuple[RunSpec, str]], bar: tqdm) -> None:
+    def _loop(self, todo: deque[Job], bar: tqdm) -> None:
         running: dict[int, Active] = {}
         try:
             while todo or running:
                 while todo and len(running) < self.parallel:
-                    run, state = todo.popleft()
-                    a = _start(run, state, self.suite.budget)
+                    job = todo.popleft()
+                    a = _start(job, self.suite.budget)
                     running[a.proc.pid] = a
-                    _say(f"[start] {run.run_id} ({state})")
+                    _say(f"[start] {job.name} ({job.state}{', population' if job.population else ''})")
                 time.sleep(self.poll_s)
                 self._poll(running, bar)
                 bar.set_postfix_str(self._postfix(running), refresh=True)
@@ -260,7 +330,7 @@ class SuiteRun:
                 end_process(a.proc)
                 a.log.close()
             if running:
-                _say(f"[stopped] {', '.join(a.run.run_id for a in running.values())}: "
+                _say(f"[stopped] {', '.join(a.job.name for a in running.values())}: "
                      "rerun the same command to resume from the last checkpoints")
 
     def run(self) -> list[Outcome]:
@@ -278,14 +348,15 @@ class SuiteRun:
                 with open(root / "experiment.jsonl", "a") as f:
                     f.write(json.dumps({"argv": self.invocation, "parallel": self.parallel,
                                         "time": time.strftime("%Y-%m-%dT%H:%M:%S"), **git_commit()}) + "\n")
-            todo: deque[tuple[RunSpec, str]] = deque()
+            pending: list[tuple[RunSpec, str]] = []
             for run in self.suite.runs(self.runs_root):
                 state = run_state(run, self.suite.budget)
                 if state == "done":
                     self.outcomes.append(Outcome(run.run_id, "skipped", read_done(run.run_dir)["total_steps"]))
                 else:
-                    todo.append((run, state))
-            total = len(todo) + len(self.outcomes)
+                    pending.append((run, state))
+            todo = deque(plan_jobs(pending, self.suite.engine == "population"))
+            total = len(pending) + len(self.outcomes)
             with tqdm(total=total, initial=len(self.outcomes), unit="run", desc=self.suite.name,
                       disable=not self.progress, file=sys.stderr, dynamic_ncols=True) as bar:
                 if self.outcomes:

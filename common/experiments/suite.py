@@ -16,6 +16,8 @@ it extends, so every hyperparameter is written down in one of the two:
     baseline: matd3                # optional; the report's ablation table compares every run with this one
     arms: [mpe2, original]         # optional; variants <algo>_<arm>: the report asks whether the arm changes
                                    # who wins (arms.py)
+    engine: population             # optional; serial (default: one process per run) or population (one
+                                   # process per env and variant, its seeds trained together; runner.py)
 
 Every algorithm is a variant of its own name with no extra overrides; `algorithms` may be left out when
 `variants` is given. Each variant runs on every env and seed, goes to <runs_root>/<name>/<env>__<variant>__s<seed>/
@@ -41,7 +43,10 @@ from common.experiments.paper import label as algo_label
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_CONFIG = "configs/{env}/{algo}.yaml"
 _KEYS = {"name", "budget", "envs", "algorithms", "seeds", "config", "window", "overrides", "variants", "baseline",
-         "arms"}
+         "arms", "engine"}
+ENGINES = ("serial", "population")
+"""How `ecl experiment` trains a suite: one `ecl train` process per run, or one per (env, variant) with all its
+seeds as a population (services/population_serial.py)."""
 _VARIANT_KEYS = {"algo", "overrides", "label"}
 RESERVED = ("train.total_steps", "seed", "runs_dir", "run_id")
 """Keys the suite sets for every run (budget, seeds, paths); an override may not."""
@@ -103,6 +108,8 @@ class Suite:
     """The variant the report's ablation table compares with (None: no ablation table)."""
     arms: tuple[str, ...] = ()
     """Arms of one setting; variants named <algo>_<arm> are compared arm by arm in the report (arms.py)."""
+    engine: str = "serial"
+    """serial: one `ecl train` per run; population: one per (env, variant), its seeds as one population."""
 
     @property
     def all_variants(self) -> tuple[Variant, ...]:
@@ -180,7 +187,10 @@ def suite_from_dict(data: dict[str, Any], where: str = "suite", path: Path | Non
     for arm in arms:
         if not any(n.endswith(f"_{arm}") and len(n) > len(arm) + 1 for n in names):
             raise ConfigError(f"{where}: arms: no variant is named <algo>_{arm}")
-    return Suite(name=name, budget=budget, envs=_seq(data, "envs", str, where), algorithms=algorithms,
+    engine = data.get("engine", "serial")
+    if engine not in ENGINES:
+        raise ConfigError(f"{where}: engine: {engine!r} is not one of {ENGINES}")
+    return Suite(engine=engine, name=name, budget=budget, envs=_seq(data, "envs", str, where), algorithms=algorithms,
                  seeds=_seq(data, "seeds", int, where), config=config, window=float(window), overrides=overrides,
                  path=path, variants=variants, baseline=baseline, arms=arms)
 
