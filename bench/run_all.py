@@ -13,7 +13,8 @@ import sys
 import time
 from pathlib import Path
 
-BENCHES = ("bench_learner", "bench_update", "bench_replay", "bench_maccsp_env", "bench_vecmpe", "bench_cluster")
+BENCHES = ("bench_learner", "bench_update", "bench_replay", "bench_maccsp_env", "bench_vecmpe", "bench_cluster",
+           "bench_population")
 OUT = Path(__file__).resolve().parent / "results"
 
 

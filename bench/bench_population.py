@@ -1,0 +1,154 @@
+"""Population mode against separate runs, and what the paper-mpe suite at 1M steps would cost on this machine.
+
+1. **S = 5 seeds in one process vs 5 single-seed runs sharing the same cores.** The same config (simple_tag,
+   MATD3, paper pacing, vecmpe backend for both) trained as five `ecl train` processes started together and as
+   one `ecl train --seeds 0,1,2,3,4` process. Rate = env steps of all five members per wall second, marginal:
+   the difference between a long and a short budget, so start-up, warm-up and the first replay fill cancel.
+2. **Suite projection.** Every configuration of paper-mpe (4 algorithms x 2 envs) trained as a population of 5
+   for the same two budgets, two configurations at a time (as `ecl experiment --parallel 2` runs them), gives a
+   marginal member-steps/s per configuration; the projection is sum(5 x 1M / rate) / 2 parallel jobs, plus the
+   measured cost of the evaluations the suite makes (40 evals x 10 episodes per member). Checkpoint writes are
+   not included (one per 100k steps per member, each a few seconds at 300k rows).
+3. **Compute floor.** The suite's updates (0.25 per env step at batch 64) times the FLOPs of one update (from
+   bench_update's count) at the plain-baddbmm rate measured in the same run.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+BUDGET_STEPS = 1_000_000
+SEEDS = 5
+COMMON = ["train.eval_every=10000000", "train.checkpoint_every=10000000", "env.kwargs.backend=vecmpe",
+          "train.log_every_episodes=1000"]
+
+
+def _train(args: list[str], tmp: Path) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen([sys.executable, "-m", "services.cli", "train", *args, "--no-progress"], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
+
+
+def _wait(procs: list[subprocess.Popen], timeout: float = 1800) -> None:
+    for p in procs:
+        try:
+            _, err = p.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            raise
+        if p.returncode != 0:
+            raise RuntimeError(f"training exited {p.returncode}: {err[-2000:]}")
+
+
+def _separate(config: str, steps: int, tmp: Path) -> float:
+    t0 = time.perf_counter()
+    procs = [_train(["--config", config, "--set", f"train.total_steps={steps}", "--set", f"seed={s}",
+                     *[a for c in COMMON for a in ("--set", c)], "--set", f"runs_dir={tmp}",
+                     "--run-id", f"sep{steps}_{s}"], tmp) for s in range(SEEDS)]
+    _wait(procs)
+    return time.perf_counter() - t0
+
+
+def _population_cmd(config: str, steps: int, tmp: Path, tag: str) -> list[str]:
+    return ["--config", config, "--set", f"train.total_steps={steps}", *[a for c in COMMON for a in ("--set", c)],
+            "--set", f"runs_dir={tmp}", "--seeds", ",".join(str(s) for s in range(SEEDS)),
+            "--run-ids", ",".join(f"{tag}{steps}_{s}" for s in range(SEEDS))]
+
+
+def _population(configs: list[str], steps: int, tmp: Path) -> list[float]:
+    """Wall seconds of each config's population, the configs trained at the same time."""
+    t0 = time.perf_counter()
+    procs = [_train(_population_cmd(c, steps, tmp, f"pop{i}_"), tmp) for i, c in enumerate(configs)]
+    ends = []
+    for p in procs:
+        _wait([p])
+        ends.append(time.perf_counter() - t0)
+    return ends
+
+
+def _eval_seconds(config: str) -> float:
+    """One member's evaluation (10 greedy episodes with Q measurement) after a short population run."""
+    from common.config import load_config
+    from services.population_serial import PopulationSerial
+
+    with tempfile.TemporaryDirectory() as d:
+        cfgs = [load_config(ROOT / config, [*COMMON, "train.total_steps=50", "train.eval_episodes=10",
+                                             f"seed={s}"]) for s in range(2)]
+        p = PopulationSerial(cfgs, [Path(d) / "a", Path(d) / "b"])
+        t0 = time.perf_counter()
+        p.evaluate(0)
+        dt = time.perf_counter() - t0
+        p.close()
+    return dt
+
+
+def _floor_s(env: str, algo: str) -> tuple[float, float]:
+    """(seconds one 1M-step run's updates take at the plain-baddbmm rate, that rate in GFLOP/s)."""
+    import numpy as np
+    import torch
+
+    from bench.bench_update import autograd_replay, batch_for, per_second, update_flops
+    from common.config import load_config
+    from common.envs import env_spec
+
+    torch.set_num_threads(1)
+    cfg = load_config(ROOT / f"configs/{env}/{algo}.yaml")
+    spec = env_spec(cfg.env)
+    work, calls = update_flops(spec, cfg.algo, batch_for(spec, cfg.algo.batch_size, np.random.default_rng(0)))
+    plain = per_second(autograd_replay(calls), 1.0) * cfg.algo.policy_delay  # updates/s at the plain rate
+    updates = BUDGET_STEPS * cfg.replay.samples_per_insert / cfg.algo.batch_size
+    return updates / plain, work * plain / 1e9
+
+
+def run(quick: bool = False) -> dict:
+    short, long = (1500, 3500) if quick else (3000, 9000)
+    out: dict = {"seeds": SEEDS, "budgets": [short, long], "cores": os.cpu_count()}
+    tag = "configs/simple_tag/matd3.yaml"
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        sep = {n: _separate(tag, n, tmp) for n in (short, long)}
+        pop = {n: _population([tag], n, tmp)[0] for n in (short, long)}
+    steps = SEEDS * (long - short)
+    sep_rate, pop_rate = steps / (sep[long] - sep[short]), steps / (pop[long] - pop[short])
+    out["population_vs_separate"] = {
+        "config": tag, "separate_runs_member_steps_per_s": round(sep_rate, 1),
+        "population_member_steps_per_s": round(pop_rate, 1), "ratio": round(pop_rate / sep_rate, 2),
+        "target_ratio": 2.0, "wall_s": {"separate": sep, "population": pop}}
+    print(f"   population of {SEEDS} vs {SEEDS} separate runs on {os.cpu_count()} cores: "
+          f"{pop_rate:.0f} vs {sep_rate:.0f} member env steps/s = {pop_rate / sep_rate:.2f}x (target 2x)", flush=True)
+    if quick:
+        return out
+    configs = [(e, a) for e in ("simple_tag", "simple_adversary") for a in ("maddpg", "matd3", "permad3", "ecl_mad3pg")]
+    rates, evals, floors = {}, {}, {}
+    for i in range(0, len(configs), 2):
+        pair = configs[i:i + 2]
+        paths = [f"configs/{e}/{a}.yaml" for e, a in pair]
+        with tempfile.TemporaryDirectory() as d:
+            walls = {n: _population(paths, n, Path(d)) for n in (short, long)}
+        for j, (e, a) in enumerate(pair):
+            rates[f"{e}/{a}"] = SEEDS * (long - short) / (walls[long][j] - walls[short][j])
+    for e, a in configs:
+        evals[f"{e}/{a}"] = _eval_seconds(f"configs/{e}/{a}.yaml")
+        floors[f"{e}/{a}"], _ = _floor_s(e, a)
+    train_s = sum(SEEDS * BUDGET_STEPS / r for r in rates.values())
+    eval_s = sum(SEEDS * 40 * t for t in evals.values())
+    projection_h = (train_s + eval_s) / 2 / 3600
+    floor_h = sum(SEEDS * f for f in floors.values()) / 2 / 3600
+    out["suite"] = {
+        "suite": "paper-mpe", "steps_per_run": BUDGET_STEPS, "seeds": SEEDS, "configurations": len(configs),
+        "member_steps_per_s": {k: round(v, 1) for k, v in rates.items()},
+        "eval_s_per_member_eval": {k: round(v, 2) for k, v in evals.items()},
+        "projection_h_at_parallel_2": round(projection_h, 2), "target_h": 4.0,
+        "compute_floor_h_at_parallel_2": round(floor_h, 2),
+        "note": "checkpoint writes excluded; rates measured two populations at a time on this machine"}
+    print(f"   paper-mpe at 1M steps x {SEEDS} seeds x 8 configurations: projected {projection_h:.2f} h at "
+          f"--parallel 2 (target 4 h); compute floor {floor_h:.2f} h", flush=True)
+    for k, v in rates.items():
+        print(f"     {k}: {v:.0f} member env steps/s, eval {evals[k]:.2f} s", flush=True)
+    return out
