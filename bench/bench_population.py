@@ -46,11 +46,12 @@ def _wait(procs: list[subprocess.Popen], timeout: float = 1800) -> None:
             raise RuntimeError(f"training exited {p.returncode}: {err[-2000:]}")
 
 
-def _separate(config: str, steps: int, tmp: Path) -> float:
+def _separate(config: str, steps: int, tmp: Path, backend: str = "vecmpe") -> float:
+    common = [c if not c.startswith("env.kwargs.backend") else f"env.kwargs.backend={backend}" for c in COMMON]
     t0 = time.perf_counter()
     procs = [_train(["--config", config, "--set", f"train.total_steps={steps}", "--set", f"seed={s}",
-                     *[a for c in COMMON for a in ("--set", c)], "--set", f"runs_dir={tmp}",
-                     "--run-id", f"sep{steps}_{s}"], tmp) for s in range(SEEDS)]
+                     *[a for c in common for a in ("--set", c)], "--set", f"runs_dir={tmp}",
+                     "--run-id", f"sep{backend}{steps}_{s}"], tmp) for s in range(SEEDS)]
     _wait(procs)
     return time.perf_counter() - t0
 
@@ -61,10 +62,11 @@ def _population_cmd(config: str, steps: int, tmp: Path, tag: str) -> list[str]:
             "--run-ids", ",".join(f"{tag}{steps}_{s}" for s in range(SEEDS))]
 
 
-def _population(configs: list[str], steps: int, tmp: Path) -> list[float]:
+def _population(configs: list[str], steps: int, tmp: Path, threads: int = 1) -> list[float]:
     """Wall seconds of each config's population, the configs trained at the same time."""
     t0 = time.perf_counter()
-    procs = [_train(_population_cmd(c, steps, tmp, f"pop{i}_"), tmp) for i, c in enumerate(configs)]
+    procs = [_train([*_population_cmd(c, steps, tmp, f"pop{threads}_{i}_"), "--set", f"train.torch_threads={threads}"],
+                    tmp) for i, c in enumerate(configs)]
     ends = []
     for p in procs:
         _wait([p])
@@ -112,16 +114,22 @@ def run(quick: bool = False) -> dict:
     tag = "configs/simple_tag/matd3.yaml"
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        sep = {n: _separate(tag, n, tmp) for n in (short, long)}
-        pop = {n: _population([tag], n, tmp)[0] for n in (short, long)}
+        walls = {"separate_vecmpe": {n: _separate(tag, n, tmp) for n in (short, long)},
+                 "separate_mpe2": {n: _separate(tag, n, tmp, "mpe2") for n in (short, long)},
+                 "population_1_thread": {n: _population([tag], n, tmp)[0] for n in (short, long)},
+                 "population_2_threads": {n: _population([tag], n, tmp, 2)[0] for n in (short, long)}}
     steps = SEEDS * (long - short)
-    sep_rate, pop_rate = steps / (sep[long] - sep[short]), steps / (pop[long] - pop[short])
+    rate = {k: steps / (w[long] - w[short]) for k, w in walls.items()}
+    base = rate["separate_vecmpe"]
     out["population_vs_separate"] = {
-        "config": tag, "separate_runs_member_steps_per_s": round(sep_rate, 1),
-        "population_member_steps_per_s": round(pop_rate, 1), "ratio": round(pop_rate / sep_rate, 2),
-        "target_ratio": 2.0, "wall_s": {"separate": sep, "population": pop}}
-    print(f"   population of {SEEDS} vs {SEEDS} separate runs on {os.cpu_count()} cores: "
-          f"{pop_rate:.0f} vs {sep_rate:.0f} member env steps/s = {pop_rate / sep_rate:.2f}x (target 2x)", flush=True)
+        "config": tag, "member_steps_per_s": {k: round(v, 1) for k, v in rate.items()},
+        "ratio_vs_separate_vecmpe": {k: round(v / base, 2) for k, v in rate.items()},
+        "ratio_vs_separate_mpe2": {k: round(v / rate["separate_mpe2"], 2) for k, v in rate.items()},
+        "target_ratio": 2.0, "wall_s": walls}
+    for k, v in rate.items():
+        print(f"   {k}: {v:.0f} member env steps/s = {v / base:.2f}x of {SEEDS} separate runs (vecmpe), "
+              f"{v / rate['separate_mpe2']:.2f}x of {SEEDS} separate runs (mpe2) on {os.cpu_count()} cores",
+              flush=True)
     if quick:
         return out
     configs = [(e, a) for e in ("simple_tag", "simple_adversary") for a in ("maddpg", "matd3", "permad3", "ecl_mad3pg")]
