@@ -23,8 +23,9 @@ def random_actions(spec: EnvSpec, rng: np.random.Generator) -> np.ndarray:
 
 @torch.no_grad()
 def actor_logits(actor: StackedActor, obs: np.ndarray) -> np.ndarray:
-    """obs [n_agents, O] -> logits [n_agents, action_dim] (one batched forward, B = 1)."""
-    return actor(torch.from_numpy(np.asarray(obs, np.float32)).unsqueeze(1)).squeeze(1).numpy()
+    """obs [n_agents, O] -> logits [n_agents, action_dim] (one batched forward, B = 1), on the actor's device."""
+    x = torch.from_numpy(np.asarray(obs, np.float32)).unsqueeze(1)
+    return actor(x.to(next(actor.parameters()).device)).squeeze(1).cpu().numpy()
 
 
 def _split(logits: np.ndarray, spec: EnvSpec) -> list[np.ndarray]:

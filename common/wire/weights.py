@@ -71,7 +71,7 @@ def weight_tensors(state: Any, part: str) -> dict[str, np.ndarray]:
     "<network>.<name>" float32 numpy copies."""
     out: dict[str, np.ndarray] = {}
     for net in PARTS[part]:
-        out.update({f"{net}.{k}": v.detach().numpy().astype(np.float32)
+        out.update({f"{net}.{k}": v.detach().cpu().numpy().astype(np.float32)
                     for k, v in getattr(state, net).state_dict().items()})
     return out
 
