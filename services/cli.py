@@ -33,6 +33,10 @@ def _population(args: argparse.Namespace) -> int:
 
     if args.resume:
         dirs = [Path(d) for d in args.resume]
+        missing = [str(d) for d in dirs if not (d / "config.yaml").is_file()]
+        if missing:
+            print(f"ecl train: not a run directory (no config.yaml): {', '.join(missing)}", file=sys.stderr)
+            return 2
         cfgs = [from_dict(RunConfig, apply_overrides(yaml.safe_load((d / "config.yaml").read_text()), args.set))
                 for d in dirs]
     else:

@@ -103,9 +103,9 @@ class PopulationSerial:
     def __init__(self, cfgs: list[RunConfig], run_dirs: list[Path]) -> None:
         if len(cfgs) != len(run_dirs):
             raise ValueError(f"{len(cfgs)} configs for {len(run_dirs)} run directories")
+        check_members(cfgs)
         if len({Path(d).resolve() for d in run_dirs}) != len(run_dirs):
             raise ConfigError("run_id: population members need distinct run directories")
-        check_members(cfgs)
         self.cfgs, self.run_dirs, self.cfg = cfgs, [Path(d) for d in run_dirs], cfgs[0]
         for cfg, d in zip(cfgs, self.run_dirs, strict=True):
             d.mkdir(parents=True, exist_ok=True)

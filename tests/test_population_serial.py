@@ -50,6 +50,7 @@ def test_member_envs_pick_the_vectorised_copies_only_where_they_stay_in_step() -
     assert isinstance(make_member_envs(cfgs([0])[0].env, [1, 2]), ListMemberEnvs)  # mpe2 itself
 
 
+@pytest.mark.slow  # several seconds of training: make test runs it, make test-fast skips it
 def test_a_member_does_not_depend_on_the_other_members(tmp_path: Path) -> None:
     torch.set_num_threads(1)
     trio = run([3, 4, 5], tmp_path / "trio", VEC)
@@ -64,6 +65,7 @@ def test_a_member_does_not_depend_on_the_other_members(tmp_path: Path) -> None:
     assert any(not torch.equal(x, y) for x, y in zip(params(trio, 0), params(trio, 1), strict=True))
 
 
+@pytest.mark.slow  # several seconds of training: make test runs it, make test-fast skips it
 @pytest.mark.parametrize("backend", ["vecmpe", "mpe2"])
 def test_resumed_population_continues_exactly_as_an_uninterrupted_one(backend: str, tmp_path: Path) -> None:
     torch.set_num_threads(1)
@@ -83,6 +85,7 @@ def test_resumed_population_continues_exactly_as_an_uninterrupted_one(backend: s
         assert [e["step"] for e in evals] == [300, 600]
 
 
+@pytest.mark.slow  # several seconds of training: make test runs it, make test-fast skips it
 def test_members_that_end_episodes_apart_wait_for_each_other_at_a_checkpoint(tmp_path: Path) -> None:
     """MACCSP episodes end early and at different steps: members are checkpointed at their own boundaries."""
     sets = ["train.total_steps=400", "train.checkpoint_every=150", "train.eval_every=400", "replay.error_buffer=5000"]
@@ -118,3 +121,15 @@ def test_members_that_differ_beyond_the_seed_are_refused_naming_the_key(tmp_path
     c = load_config(ROOT / "configs/simple_tag/ecl_mad3pg.yaml", [*TINY, "seed=1", "replay.capacity=3000"])
     with pytest.raises(ConfigError, match="replay.capacity"):
         PopulationSerial([a, c], [tmp_path / "a", tmp_path / "c"])
+
+
+def test_train_seeds_command_line_refuses_bad_input_before_training(tmp_path: Path,
+                                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    from services.cli import main
+
+    base = ["train", "--config", str(ROOT / "configs/simple_tag/matd3.yaml"), "--set", f"runs_dir={tmp_path}"]
+    assert main([*base, "--seeds", "0,x"]) == 2 and "comma-separated ints" in capsys.readouterr().err
+    assert main([*base, "--seeds", "0,1", "--run-ids", "a"]) == 2 and "1 --run-ids for 2" in capsys.readouterr().err
+    assert main([*base, "--seeds", "3,3"]) == 2 and "distinct seeds" in capsys.readouterr().err
+    assert main(["train", "--resume", str(tmp_path / "nope"), "--resume", str(tmp_path / "nope2")]) == 2
+    assert not any(tmp_path.iterdir())  # nothing was created
