@@ -40,7 +40,13 @@ def make_env():  # noqa: ANN201 - a pettingzoo ParallelEnv
                                       continuous_actions=False)
 
 
-def fill_buffer(env, n: int, seed: int = 0) -> ReplayBuffer:  # noqa: ANN001
+def agent_id(name: str, share: bool) -> str:
+    """AgileRL groups agents by the prefix before the last '_' (adversary_0..2 -> one shared "adversary" actor
+    and critic, one learn counter). Unless `share`, drop the '_' so every agent has its own networks, as ours."""
+    return name if share else name.replace("_", "")
+
+
+def fill_buffer(env, n: int, share: bool, seed: int = 0) -> ReplayBuffer:  # noqa: ANN001
     """n random-action transitions; actions stored as one-hot floats, the shape MATD3/MADDPG's raw actions have."""
     rng = np.random.default_rng(seed)
     agents = list(env.possible_agents)
@@ -59,17 +65,19 @@ def fill_buffer(env, n: int, seed: int = 0) -> ReplayBuffer:  # noqa: ANN001
         obs = next_obs
         if any(term.values()) or any(trunc.values()):
             obs, _ = env.reset()
-    data = {k: {a: np.stack(v).astype(np.float32) for a, v in per.items()} for k, per in cols.items()}
+    data = {k: {agent_id(a, share): np.stack(v).astype(np.float32) for a, v in per.items()}
+            for k, per in cols.items()}
     td = transition_to_tensordict(MultiAgentTransition(**data, batch_size=[n]))
     buf = ReplayBuffer(max_size=n)
     buf.add(td)
     return buf
 
 
-def make_agent(algo: str, env):  # noqa: ANN001, ANN201
+def make_agent(algo: str, env, share: bool):  # noqa: ANN001, ANN201
     agents = list(env.possible_agents)
     kw = {"observation_spaces": [env.observation_space(a) for a in agents],
-          "action_spaces": [env.action_space(a) for a in agents], "agent_ids": agents, "net_config": NET_CONFIG,
+          "action_spaces": [env.action_space(a) for a in agents],
+          "agent_ids": [agent_id(a, share) for a in agents], "net_config": NET_CONFIG,
           "batch_size": BATCH, "lr_actor": 1e-3, "lr_critic": 1e-4, "gamma": 0.85, "tau": 0.01, "device": "cpu"}
     return MATD3(**kw, policy_freq=2) if algo == "matd3" else MADDPG(**kw)
 
@@ -81,6 +89,8 @@ def main() -> None:
     p.add_argument("--warmup", type=int, default=10, help="learn() calls before timing")
     p.add_argument("--fill", type=int, default=5000, help="random transitions in the buffer")
     p.add_argument("--pool", type=int, default=64, help="batches sampled up front, cycled through when timing")
+    p.add_argument("--share", action="store_true",
+                   help="AgileRL's default grouping: adversary_0..2 share one actor and critic")
     p.add_argument("--describe", action="store_true", help="also print the networks")
     args = p.parse_args()
     torch.set_num_threads(1)
@@ -88,8 +98,8 @@ def main() -> None:
     warnings.filterwarnings("ignore")
 
     env = make_env()
-    buf = fill_buffer(env, args.fill)
-    agent = make_agent(args.algo, env)
+    buf = fill_buffer(env, args.fill, args.share)
+    agent = make_agent(args.algo, env, args.share)
     agent.set_training_mode(True)
     if args.describe:
         print(agent.actors, agent.critics_1 if args.algo == "matd3" else agent.critics)
@@ -104,11 +114,15 @@ def main() -> None:
     print(json.dumps({
         "algo": args.algo, "updates_per_s": round(count / elapsed, 2), "seconds": round(elapsed, 2),
         "calls": count, "batch": BATCH, "hidden": HIDDEN, "torch_threads": torch.get_num_threads(),
-        "policy_freq": getattr(agent, "policy_freq", 1),
+        "policy_freq": getattr(agent, "policy_freq", 1), "shared_networks": args.share,
         "learn_includes": (
-            "one agent.learn(TensorDict) call on a pre-sampled batch of 256: per agent a critic step (twin for "
-            "MATD3) on all agents' obs+actions, an actor forward, an actor step every policy_freq-th learn_individual "
-            "call per network, and Polyak updates; buffer.sample() is outside the timed region"),
+            "one agent.learn(TensorDict) call on a pre-sampled batch of 256 (buffer.sample() is outside the timed "
+            "region, done once for a pool of batches cycled through): target actors on next obs, then per agent "
+            "(learn_individual) a critic step (both twin critics for MATD3) on all agents' obs + actions, an actor "
+            "forward, and an actor step when that network's learn counter is a multiple of policy_freq (MATD3; "
+            "every call for MADDPG); Polyak updates of all targets when every counter is a multiple of policy_freq. "
+            "Unshared networks: every agent's counter moves once per call, so one call = one critic step for every "
+            "agent and an actor step for every agent every policy_freq-th call"),
         "net_config": NET_CONFIG, "network_groups": grouped,
         "agilerl_version": __import__("agilerl").__version__ if hasattr(__import__("agilerl"), "__version__")
         else "2.58.0", "torch": torch.__version__}))

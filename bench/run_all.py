@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 BENCHES = ("bench_learner", "bench_update", "bench_replay", "bench_maccsp_env", "bench_vecmpe", "bench_cluster",
-           "bench_population")
+           "bench_population", "bench_agilerl")
 OUT = Path(__file__).resolve().parent / "results"
 
 

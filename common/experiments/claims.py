@@ -6,6 +6,8 @@ Claims checked (only orderings; the paper does not say how it aggregates over ag
    builds on); the per-team orderings are stated beside it.
 2. Overestimation (Table 14): ECL-MAD3PG's Q RMSE is below MADDPG's.
 3. MACCSP task completion (Fig. 12b): ECL-MAD3PG completes the task most often (only if recorded).
+Claims 1 and 2, and sample efficiency (area under the learning curve), are also judged with intervals
+(efficiency.py): supported / not supported / inconclusive from ECL-MAD3PG's difference to each baseline.
 "Within seed noise" marks a margin smaller than the larger of the two seed standard deviations. Only the paper's
 four algorithms enter the orderings; a suite's other variants are judged by the ablation table (ablation.py),
 whose plain-words sentences the summary repeats.
@@ -16,7 +18,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from common.experiments import paper
+from common.experiments import efficiency, paper
 
 Stat = tuple[float, float, int]
 
@@ -109,8 +111,19 @@ def summary(sections: dict[str, dict[str, Any]], budget: str) -> str:
              "runs test whether its orderings appear at our budget, not its magnitudes."]
     for env, s in sections.items():
         parts = [reward_claim(env, s["rewards"], s["teams"])]
+        if s.get("reward_effects"):
+            parts.append(efficiency.claim_sentence("With intervals: ECL-MAD3PG has more window reward (summed over "
+                                                   "agents) than every baseline", s["reward_effects"], budget))
+        if s.get("auc") and s["auc"]["vs_ours"]:
+            vs = {v: e["sum"] for v, e in s["auc"]["vs_ours"].items() if v in paper.ALGO_LABEL}
+            parts.append(efficiency.claim_sentence("Sample efficiency (Fig. 10/11's curves, as AUC summed over "
+                                                   "agents): ECL-MAD3PG learns faster than every baseline", vs,
+                                                   budget))
         if env in paper.RMSE:
             parts.append(rmse_claim(env, s["q"]))
+            if s.get("rmse_effects"):
+                parts.append(efficiency.claim_sentence("With intervals (lower is better): ECL-MAD3PG's Q RMSE is "
+                                                       "below MADDPG's", s["rmse_effects"], budget))
         if env == "maccsp":
             parts.append(task_claim(s["task"]))
         if s.get("crossplay"):

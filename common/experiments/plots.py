@@ -1,10 +1,10 @@
 """PNG figures for the report (matplotlib, Agg backend): the paper's Figures 10, 5/11 and 12 from our runs.
 
 - rewards_<env>.png (Fig. 10): episode reward over env steps per team and summed over agents, one line per
-  algorithm = mean over seeds of the reward binned by env step, band = ± std over seeds; dashed line = start
-  of the report's averaging window.
+  algorithm = mean over seeds of the reward binned by env step, band = 95% t-interval of the mean over seeds;
+  dashed line = start of the report's averaging window.
 - q_<env>.png (Figs. 5/11): critic Q estimate (solid) against the true discounted return (dashed) at every
-  eval, mean over each team's agents, one panel per (team, algorithm), band = ± std over seeds.
+  eval, mean over each team's agents, one panel per (team, algorithm), band = 95% t-interval of the mean over seeds.
 - rmse_<env>.png: RMSE of Q estimate against true return over training, mean over agents, per algorithm.
 - task_<env>.png (Fig. 12b): MACCSP task completion rate over env steps, when the runs recorded it.
 """
@@ -41,17 +41,23 @@ def _binned(steps: np.ndarray, values: np.ndarray, edges: np.ndarray) -> np.ndar
 
 
 def _band(ax: plt.Axes, x: np.ndarray, per_seed: np.ndarray, name: str, color: str, style: str = "-") -> None:
-    """Mean line and ± std band over the rows (seeds) of `per_seed`, ignoring NaN."""
+    """Mean line and 95% confidence band of the mean over the rows (seeds) of `per_seed`, ignoring NaN:
+    mean ± t(0.975, n−1)·sd/√n with n the seeds that reached the point (no band where n < 2)."""
+    from scipy import stats as scipy_stats
+
     if per_seed.size == 0 or np.all(np.isnan(per_seed)):
         return
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns: a bin no seed reached
         mean, std = np.nanmean(per_seed, 0), np.nanstd(per_seed, 0, ddof=1)  # ddof 1 as in the tables
+    n = np.sum(np.isfinite(per_seed), 0)
     keep = np.isfinite(mean)  # a point no seed reached would break the line into invisible pieces
-    x, mean, std = x[keep], mean[keep], np.nan_to_num(std[keep])  # one seed at a point: no band there
+    half = np.where(n >= 2, scipy_stats.t.ppf(0.975, np.maximum(n - 1, 1)) * np.nan_to_num(std) / np.sqrt(
+        np.maximum(n, 1)), 0.0)
+    x, mean, half = x[keep], mean[keep], half[keep]
     ax.plot(x, mean, style, color=color, label=name, linewidth=1.2, marker="." if len(x) < 20 else None)
     if per_seed.shape[0] > 1:
-        ax.fill_between(x, mean - std, mean + std, color=color, alpha=0.2, linewidth=0)
+        ax.fill_between(x, mean - half, mean + half, color=color, alpha=0.2, linewidth=0)
 
 
 def _colors(algos: list[str]) -> dict[str, str]:

@@ -22,7 +22,7 @@ from typing import Any
 
 import yaml
 
-from common.experiments import ablation, arms, claims, paper, plots, tables
+from common.experiments import ablation, arms, claims, efficiency, paper, plots, tables
 from common.experiments.crossplay import crossplay, is_competitive
 from common.experiments.provenance import describe, git_commit
 from common.experiments.runs import RunData, find_runs, group, unfinished_runs
@@ -96,7 +96,10 @@ def _section(env: str, by_algo: dict[str, list[RunData]], window: float, out: Pa
     section: dict[str, Any] = {"teams": teams, "rewards": tables.reward_stats(by_algo, window),
                                "q": tables.q_stats(by_algo), "task": tables.task_stats(by_algo, window),
                                "ablation": _ablation(by_algo, window, teams, spec, budget),
-                               "arms": arms.arm_stats(by_algo, arm_spec[0], window) if arm_spec else None}
+                               "arms": arms.arm_stats(by_algo, arm_spec[0], window) if arm_spec else None,
+                               "auc": efficiency.auc_stats(by_algo, teams),
+                               "reward_effects": efficiency.reward_effects(by_algo, window),
+                               "rmse_effects": efficiency.rmse_effect(by_algo)}
     if arm_spec:
         section["arm_titles"] = arm_spec[1]
     figures = [plots.reward_curves(env, by_algo, window, out / f"rewards_{env}.png"),
@@ -174,6 +177,11 @@ def _env_markdown(env: str, s: dict[str, Any], window: float) -> list[str]:
           f"Mean episode reward over the episodes that end in the last {window:.0%} of training (paper window: "
           f"{paper.REWARD_WINDOW.get(env, '—')}); mean ± std over seeds.", "",
           tables.reward_markdown(env, s["rewards"], s["teams"]), "",
+          "### Sample efficiency: area under the learning curve", "",
+          "AUC = a run's mean episode reward over all of training (the area under its per-episode learning curve "
+          "divided by its length); mean over seeds with a 95% bootstrap interval. The last columns: ECL-MAD3PG's "
+          "AUC minus the row's, its 95% bootstrap interval and Welch's p; helps/hurts (for ECL-MAD3PG) only when "
+          "the interval excludes 0 and p < 0.05.", "", efficiency.auc_markdown(s["auc"]), "",
           "### Q estimate against the true return" + (" (Table 14)" if env in paper.RMSE else ""), "",
           "From each run's final eval row: greedy episodes continued past the time limit until γ^k < 0.01; RMSE and "
           "bias of the critic's Q(s_t, a_t) against the discounted return G_t, averaged over agents, then over "

@@ -1,0 +1,107 @@
+"""Sample efficiency and interval verdicts for the paper's claims: area under the learning curve, and
+ECL-MAD3PG against each baseline with a 95% interval and a three-way verdict.
+
+- AUC: a run's mean episode reward over all of training, i.e. the area under its per-episode learning curve
+  divided by the number of episodes (window fraction 1.0 of `runs.window_reward`); for the summed reward and
+  for each team. Per variant: the mean over seeds with a 95% bootstrap interval (arms.mean_interval).
+- Verdicts: for a claim "ECL-MAD3PG is better than B on metric m", the difference ECL − B with its bootstrap
+  interval and Welch p (ablation.effect). **supported** when ECL-MAD3PG confidently beats every baseline
+  (interval excludes 0 on the better side and p < 0.05), **not supported** when some baseline confidently beats
+  it, **inconclusive** otherwise (the intervals cross 0: the budget and seeds cannot tell).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from common.experiments import ablation, arms, paper
+from common.experiments.runs import RunData, window_reward
+
+OURS = "ecl_mad3pg"
+
+
+def auc_values(runs: list[RunData], metric: str) -> list[float]:
+    """One AUC per seed: the mean reward of `metric` ("sum" or a team) over every training episode."""
+    return [window_reward(r, metric, 1.0) for r in runs]
+
+
+def auc_stats(by_variant: dict[str, list[RunData]], teams: list[str]) -> dict[str, Any]:
+    """{"metrics", "rows": {variant: {metric: mean_interval}}, "vs_ours": {variant: {metric: effect}}}."""
+    metrics = ["sum", *teams]
+    values = {v: {m: auc_values(runs, m) for m in metrics} for v, runs in by_variant.items()}
+    rows = {v: {m: arms.mean_interval(vals) for m, vals in per.items()} for v, per in values.items()}
+    vs = {}
+    if OURS in values:
+        vs = {v: {m: ablation.effect(values[OURS][m], values[v][m], True) for m in metrics}
+              for v in values if v != OURS}
+    return {"metrics": metrics, "rows": rows, "vs_ours": vs}
+
+
+def claim_verdict(effects: dict[str, dict[str, Any]]) -> str:
+    """supported / not supported / inconclusive for "ours is better than every baseline" (see module doc)."""
+    if not effects:
+        return "not checkable"
+    verdicts = [e["verdict"] for e in effects.values()]
+    if any(v == "hurts" for v in verdicts):
+        return "not supported"
+    if all(v == "helps" for v in verdicts):
+        return "supported"
+    return "inconclusive"
+
+
+def _num(x: float) -> str:
+    return "—" if not math.isfinite(x) else f"{x:.3g}"
+
+
+def _interval(s: dict[str, Any]) -> str:
+    lo, hi = s["ci"]
+    return f"{_num(s['mean'])} [{_num(lo)}, {_num(hi)}]" if math.isfinite(lo) else _num(s["mean"])
+
+
+def _effect(e: dict[str, Any]) -> str:
+    lo, hi = e["ci"]
+    if not math.isfinite(e["diff"]):
+        return "—"
+    p = "—" if not math.isfinite(e["p"]) else f"{e['p']:.2g}"
+    return f"{e['diff']:+.3g} [{lo:+.3g}, {hi:+.3g}], p {p}"
+
+
+def auc_markdown(s: dict[str, Any]) -> str:
+    """One row per algorithm: AUC per metric [95% CI], and ECL-MAD3PG − it on the summed reward."""
+    metrics = s["metrics"]
+    names = {"sum": "summed over agents"}
+    head = ["algorithm", "seeds", *[f"AUC {names.get(m, m)} [95% CI]" for m in metrics],
+            "ECL-MAD3PG − it (sum) [95% CI], Welch p", "verdict for ECL-MAD3PG"]
+    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    for v in paper.ordered(list(s["rows"])):
+        row = s["rows"][v]
+        vs = s["vs_ours"].get(v, {}).get("sum")
+        lines.append("| " + " | ".join([paper.label(v), str(row[metrics[0]]["n"]),
+                                         *[_interval(row[m]) for m in metrics],
+                                         _effect(vs) if vs else "—", vs["verdict"] if vs else "—"]) + " |")
+    return "\n".join(lines)
+
+
+def claim_sentence(what: str, effects: dict[str, dict[str, Any]], budget: str) -> str:
+    """"<what>: **verdict** (ECL-MAD3PG − MATD3 +1.2 [−0.3, +2.8], p 0.1; ...) at <budget>."""
+    verdict = claim_verdict(effects)
+    parts = "; ".join(f"ECL-MAD3PG − {paper.label(v)} {_effect(e)}" for v, e in effects.items())
+    return f"{what}: **{verdict}** ({parts}; {budget})."
+
+
+def reward_effects(by_variant: dict[str, list[RunData]], window: float) -> dict[str, dict[str, Any]]:
+    """ECL-MAD3PG − each paper baseline on the window reward summed over agents."""
+    if OURS not in by_variant:
+        return {}
+    ours = [window_reward(r, "sum", window) for r in by_variant[OURS]]
+    return {v: ablation.effect(ours, [window_reward(r, "sum", window) for r in runs], True)
+            for v, runs in by_variant.items() if v != OURS and v in paper.ALGO_LABEL}
+
+
+def rmse_effect(by_variant: dict[str, list[RunData]]) -> dict[str, dict[str, Any]]:
+    """ECL-MAD3PG − MADDPG on the final-eval Q RMSE (lower is better; Table 14's claim)."""
+    if OURS not in by_variant or "maddpg" not in by_variant:
+        return {}
+    return {"maddpg": ablation.effect(ablation.metric_values(by_variant[OURS], "rmse", 1.0),
+                                      ablation.metric_values(by_variant["maddpg"], "rmse", 1.0), False)}
