@@ -9,7 +9,11 @@
    marginal member-steps/s per configuration; the projection is sum(5 x 1M / rate) / 2 parallel jobs, plus the
    measured cost of the evaluations the suite makes (40 evals x 10 episodes per member). Checkpoint writes are
    not included (one per 100k steps per member, each a few seconds at 300k rows).
-3. **Compute floor.** The suite's updates (0.25 per env step at batch 64) times the FLOPs of one update (from
+3. **How cost grows** (in-process, one thread, paper pacing): member env steps/s and updates/s of a population
+   against the number of agents (simple_tag with 3, 6, 12 adversaries; MACCSP with 2, 4, 8 UAVs; S = 1) and
+   against the population size S (1, 2, 5, 10; simple_tag MATD3 on vecmpe), after a warm-up past the first
+   updates; JSON and bench/results/bench_population.png.
+4. **Compute floor.** The suite's updates (0.25 per env step at batch 64) times the FLOPs of one update (from
    bench_update's count) at the plain-baddbmm rate measured in the same run.
 """
 
@@ -108,6 +112,90 @@ def _floor_s(env: str, algo: str) -> tuple[float, float]:
     return updates / plain, work * plain / 1e9
 
 
+GROWTH_AGENTS = [("configs/simple_tag/matd3.yaml", ["env.kwargs.backend=vecmpe", f"env.kwargs.num_adversaries={k}",
+                   f"env.kwargs.num_good={max(1, k // 3)}"], f"tag_{k}adv") for k in (3, 6, 12)] + \
+                [("configs/maccsp/matd3.yaml", [f"env.kwargs.n_uavs={k}"], f"maccsp_{k}uav") for k in (2, 4, 8)]
+GROWTH_WARM = ["explore.warmup_steps=500", "replay.min_size_to_sample=1024", "replay.capacity=20000",
+               "train.eval_every=10000000", "train.checkpoint_every=10000000", "train.total_steps=100000000"]
+
+
+def population_rate(config: str, sets: list[str], seeds: int, warm: int, steps: int) -> dict:
+    """Member env steps/s and population updates/s over `steps` joint steps after `warm` (in this process)."""
+    import torch
+
+    from common.config import load_config
+    from services.population_serial import PopulationSerial
+
+    torch.set_num_threads(1)
+    with tempfile.TemporaryDirectory() as d:
+        cfgs = [load_config(ROOT / config, [*GROWTH_WARM, *sets, f"seed={s}"]) for s in range(seeds)]
+        p = PopulationSerial(cfgs, [Path(d) / f"m{s}" for s in range(seeds)])
+        for _ in range(warm):
+            p.step()
+        u0, t0 = p.pop.updates, time.perf_counter()
+        for _ in range(steps):
+            p.step()
+        dt = time.perf_counter() - t0
+        row = {"agents": p.spec.n_agents, "seeds": seeds, "member_env_steps_per_s": round(seeds * steps / dt, 1),
+               "updates_per_s": round((p.pop.updates - u0) / dt, 1),
+               "member_updates_per_s": round(seeds * (p.pop.updates - u0) / dt, 1)}
+        p.close()
+    return row
+
+
+def growth(quick: bool) -> dict:
+    warm, steps = (1100, 300) if quick else (1200, 1200)
+    agents = [{"config": label, **population_rate(c, sets, 1, warm, steps)} for c, sets, label in GROWTH_AGENTS]
+    seeds = [{"config": "tag_3adv", **population_rate("configs/simple_tag/matd3.yaml", ["env.kwargs.backend=vecmpe"],
+                                                      s, warm, steps)} for s in (1, 2, 5, 10)]
+    return {"agents": agents, "population": seeds, "note": _growth_note(agents, seeds)}
+
+
+def _growth_note(agents: list[dict], seeds: list[dict]) -> str:
+    import math
+
+    parts = []
+    for prefix in ("tag", "maccsp"):
+        r = [x for x in agents if x["config"].startswith(prefix)]
+        k = math.log(r[-1]["agents"] / r[0]["agents"])
+        e_env = math.log(r[0]["member_env_steps_per_s"] / r[-1]["member_env_steps_per_s"]) / k
+        e_upd = math.log(r[0]["updates_per_s"] / r[-1]["updates_per_s"]) / k
+        parts.append(f"{prefix}: env steps/s fall ~n^{e_env:.1f} and updates/s ~n^{e_upd:.1f} over "
+                     f"n = {r[0]['agents']}..{r[-1]['agents']} agents")
+    one, ten = seeds[0], seeds[-1]
+    gain = ten["member_env_steps_per_s"] / one["member_env_steps_per_s"]
+    parts.append(f"population: {ten['seeds']} seeds give {gain:.1f}x the member env steps/s of one "
+                 "(per-op dispatch and acting shared, matmul work not)")
+    return "; ".join(parts) + ". The update is what grows fastest with agents: the critics' first layer is ~n²."
+
+
+def plot_growth(g: dict, path: Path) -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
+    for prefix, marker in (("tag", "o"), ("maccsp", "s")):
+        rows = [r for r in g["agents"] if r["config"].startswith(prefix)]
+        x = [r["agents"] for r in rows]
+        a.loglog(x, [r["member_env_steps_per_s"] for r in rows], marker + "-", label=f"{prefix} env steps/s")
+        a.loglog(x, [r["updates_per_s"] for r in rows], marker + "--", label=f"{prefix} updates/s")
+    a.set_xlabel("agents")
+    a.set_title("one run (S = 1), paper pacing")
+    a.legend(fontsize=8)
+    x = [r["seeds"] for r in g["population"]]
+    b.plot(x, [r["member_env_steps_per_s"] for r in g["population"]], "o-", label="member env steps/s")
+    b.plot(x, [r["member_updates_per_s"] for r in g["population"]], "s--", label="member updates/s")
+    b.set_xlabel("population size S")
+    b.set_title("simple_tag MATD3, vecmpe")
+    b.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return str(path.relative_to(ROOT))
+
+
 def run(quick: bool = False) -> dict:
     short, long = (1500, 3500) if quick else (3000, 9000)
     out: dict = {"seeds": SEEDS, "budgets": [short, long], "cores": os.cpu_count()}
@@ -130,6 +218,10 @@ def run(quick: bool = False) -> dict:
         print(f"   {k}: {v:.0f} member env steps/s = {v / base:.2f}x of {SEEDS} separate runs (vecmpe), "
               f"{v / rate['separate_mpe2']:.2f}x of {SEEDS} separate runs (mpe2) on {os.cpu_count()} cores",
               flush=True)
+    g = growth(quick)
+    g["plot"] = plot_growth(g, ROOT / "bench/results/bench_population.png")
+    out["growth"] = g
+    print(f"   growth: {g['note']}", flush=True)
     if quick:
         return out
     configs = [(e, a) for e in ("simple_tag", "simple_adversary") for a in ("maddpg", "matd3", "permad3", "ecl_mad3pg")]
