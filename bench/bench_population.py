@@ -71,11 +71,18 @@ def _population(configs: list[str], steps: int, tmp: Path, threads: int = 1) -> 
     t0 = time.perf_counter()
     procs = [_train([*_population_cmd(c, steps, tmp, f"pop{threads}_{i}_"), "--set", f"train.torch_threads={threads}"],
                     tmp) for i, c in enumerate(configs)]
-    ends = []
-    for p in procs:
-        _wait([p])
-        ends.append(time.perf_counter() - t0)
-    return ends
+    ends: list[float | None] = [None] * len(procs)
+    while any(e is None for e in ends):  # each process's own end, whichever finishes first
+        for i, p in enumerate(procs):
+            if ends[i] is None and p.poll() is not None:
+                ends[i] = time.perf_counter() - t0
+        if time.perf_counter() - t0 > 1800:
+            for p in procs:
+                p.kill()
+            raise TimeoutError("population benchmark run took over 30 min")
+        time.sleep(0.05)
+    _wait(procs)  # exit codes and stderr
+    return [float(e) for e in ends if e is not None]
 
 
 def _eval_seconds(config: str) -> float:
