@@ -283,8 +283,7 @@ def run(quick: bool = False) -> dict:
     spec = make_env(EnvConfig("simple_tag")).spec
     load = os.getloadavg()[0]
     notes = [f"1-min load average at start {load:.2f} on {os.cpu_count()} CPUs: compare ratios, not absolute rates",
-             "AgileRL not installed: ratio skipped" if not Path("/work/agilerl-venv").exists()
-             else "AgileRL venv present but not wired in this bench: ratio skipped"]
+             "the ratio against AgileRL's learn() is bench_agilerl's (it skips, saying so, without its venv)"]
     if not torch.cuda.is_available():
         notes.append("no GPU available (torch.cuda.is_available() is False): GPU updates/s skipped")
     for n in notes:
