@@ -4,6 +4,8 @@ answers are known: a clearly better, a clearly worse and a noisy-equal baseline.
 from __future__ import annotations
 
 import json
+import re
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +29,7 @@ def _run(root: Path, name: str, algo: str, seed: int, rewards: list[float]) -> o
 
 
 def _variant(root: Path, algo: str, level: float, spread: float, seeds: int = 5) -> list:
-    rng = np.random.default_rng(abs(hash(algo)) % 1000)
+    rng = np.random.default_rng(zlib.crc32(algo.encode()))  # not hash(): salted per process
     return [_run(root, f"{algo}{s}", algo, s, list(level + spread * rng.normal() + np.linspace(0, 1, 40)))
             for s in range(seeds)]
 
@@ -49,7 +51,9 @@ def test_verdicts_are_supported_not_supported_or_inconclusive(tmp_path: Path) ->
     assert efficiency.claim_verdict({v: e["sum"] for v, e in stats["vs_ours"].items()}) == "not supported"
     assert efficiency.claim_verdict({"permad3": stats["vs_ours"]["permad3"]["sum"]}) == "inconclusive"
     text = efficiency.claim_sentence("AUC", {"maddpg": stats["vs_ours"]["maddpg"]["sum"]}, "1000 env steps")
-    assert "**supported**" in text and "ECL-MAD3PG − MADDPG +4.9" in text and "1000 env steps" in text
+    assert "**supported**" in text and "1000 env steps" in text
+    diff = float(re.search(r"ECL-MAD3PG − MADDPG ([+-][0-9.]+)", text).group(1))
+    assert abs(diff - 5.0) < 0.3  # the levels differ by 5 (each seed's offset is 0.1-scale noise)
     table = efficiency.auc_markdown(stats)
     assert "| ECL-MAD3PG | 5 |" in table and "hurts" in table
     lo, hi = stats["rows"]["maddpg"]["sum"]["ci"]
