@@ -19,21 +19,21 @@ def _stats(values: dict[str, float], std: float = 1.0, n: int = 3) -> dict[str, 
 def test_reward_claim_supported_when_ecl_leads_in_the_papers_order() -> None:
     text = claims.reward_claim("simple_tag", _stats({"ecl_mad3pg": 10, "permad3": 8, "matd3": 5, "maddpg": 1}),
                                ["adversary", "good"])
-    assert "highest average reward" in text and "**supported**" in text and " matches the paper's" in text
+    assert "highest average reward" in text and "supported by the means" in text and " matches the paper's" in text
     assert "larger than the seed std" in text
 
 
 def test_reward_claim_not_supported_and_noise_noted() -> None:
     text = claims.reward_claim("simple_adversary", _stats({"ecl_mad3pg": 1.0, "maddpg": 1.5}, std=2.0),
                                ["adversary", "good"])
-    assert "not the best (MADDPG is" in text and "within seed noise" in text and "does not match" in text
+    assert "not the best by the means (MADDPG is" in text and "within seed noise" in text and "does not match" in text
 
 
 def test_rmse_and_task_claims() -> None:
     q = {"ecl_mad3pg": {"rmse": (2.0, 0.1, 3)}, "maddpg": {"rmse": (5.0, 0.2, 3)}}
-    assert "RMSE < MADDPG RMSE **supported**" in claims.rmse_claim("simple_tag", q)
+    assert "RMSE < MADDPG RMSE supported by the means" in claims.rmse_claim("simple_tag", q)
     q["ecl_mad3pg"]["rmse"] = (6.0, 0.1, 3)
-    assert "**not supported**" in claims.rmse_claim("simple_tag", q)
+    assert "not supported by the means" in claims.rmse_claim("simple_tag", q)
     assert "not recorded" in claims.task_claim(None)
     tasks = {"ecl_mad3pg": {"window": (0.7, 0.1, 3)}, "maddpg": {"window": (0.2, 0.1, 3)}}
     assert "ECL-MAD3PG highest **supported**" in claims.task_claim(tasks)

@@ -8,9 +8,10 @@ Claims checked (only orderings; the paper does not say how it aggregates over ag
 3. MACCSP task completion (Fig. 12b): ECL-MAD3PG completes the task most often (only if recorded).
 Claims 1 and 2, and sample efficiency (area under the learning curve), are also judged with intervals
 (efficiency.py): supported / not supported / inconclusive from ECL-MAD3PG's difference to each baseline.
-"Within seed noise" marks a margin smaller than the larger of the two seed standard deviations. Only the paper's
-four algorithms enter the orderings; a suite's other variants are judged by the ablation table (ablation.py),
-whose plain-words sentences the summary repeats.
+"Within seed noise" marks a margin smaller than the larger of the two seed standard deviations. These orderings
+are of the seed means only ("by the means"); the verdicts in bold are the interval ones (efficiency.py).
+Only the paper's four algorithms enter the orderings; a suite's other variants are judged by the ablation
+table (ablation.py), whose plain-words sentences the summary repeats.
 """
 
 from __future__ import annotations
@@ -46,10 +47,10 @@ def _top_claim(stats: dict[str, dict[str, Any]], ours: list[str]) -> str:
     best, runner_up = ours[0], next(a for a in ours if a != "ecl_mad3pg")
     ecl = stats["ecl_mad3pg"]["sum"]
     if best == "ecl_mad3pg":
-        return (f"ECL-MAD3PG has the highest average reward (over {paper.label(runner_up)}: "
-                f"{_noise(ecl, stats[runner_up]['sum'])}): **supported**")
-    return (f"ECL-MAD3PG is not the best ({paper.label(best)} is ahead: {_noise(ecl, stats[best]['sum'])}): "
-            "**not supported**")
+        return (f"ECL-MAD3PG has the highest average reward by the means (over {paper.label(runner_up)}: "
+                f"{_noise(ecl, stats[runner_up]['sum'])}): supported by the means")
+    return (f"ECL-MAD3PG is not the best by the means ({paper.label(best)} is ahead: "
+            f"{_noise(ecl, stats[best]['sum'])}): not supported by the means")
 
 
 def reward_claim(env: str, stats: dict[str, dict[str, Any]], teams: list[str]) -> str:
@@ -70,7 +71,7 @@ def rmse_claim(env: str, stats: dict[str, dict[str, Any]]) -> str:
     ecl, base = stats["ecl_mad3pg"]["rmse"], stats["maddpg"]["rmse"]
     if not (ecl[2] and base[2]):
         return "Q RMSE (Table 14): not checkable — no eval rows."
-    verdict = "**supported**" if ecl[0] < base[0] else "**not supported**"
+    verdict = "supported by the means" if ecl[0] < base[0] else "not supported by the means"
     return (f"Q RMSE (Table 14): ECL-MAD3PG's {ecl[0]:.3g} vs MADDPG's {base[0]:.3g} "
             f"(paper: {paper.RMSE.get(env, {}).get('ecl_mad3pg', '—')} vs {paper.RMSE.get(env, {}).get('maddpg', '—')}"
             f"; {_noise(ecl, base)}): ECL-MAD3PG RMSE < MADDPG RMSE {verdict}.")
