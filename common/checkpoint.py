@@ -65,9 +65,16 @@ def save_checkpoint(root: Path, name: str, tensors: dict[str, Any], arrays: dict
     return final
 
 
+def _order(name: str) -> tuple[int, int]:
+    """Sort key of a checkpoint name: step_<env steps> or a population's step_<env steps>_r<round>."""
+    parts = name.split("_")
+    rnd = int(parts[2][1:]) if len(parts) > 2 and parts[2][:1] == "r" and parts[2][1:].isdigit() else 0
+    return int(parts[1]), rnd
+
+
 def _prune(root: Path, keep: int) -> None:
     done = sorted((p for p in root.iterdir() if p.is_dir() and p.name.startswith("step_")),
-                  key=lambda p: int(p.name.split("_")[1]))
+                  key=lambda p: _order(p.name))
     for old in done[:-keep]:
         shutil.rmtree(old, ignore_errors=True)
 
@@ -122,7 +129,16 @@ def resume_points(run_dirs: list[Path]) -> list[Path]:
     members' writes leaves the newest round incomplete; the one before is still kept by every member)."""
     rounds = [population_rounds(d) for d in run_dirs]
     common = set.intersection(*(set(r) for r in rounds)) if rounds else set()
-    if not common:
-        raise ValueError(f"no population checkpoint round held by every member of {[str(d) for d in run_dirs]}")
-    best = max(common)
-    return [r[best] for r in rounds]
+    for best in sorted(common, reverse=True):
+        points = [r[best] for r in rounds]
+        if len({json.dumps((_meta(p) or {}).get("members")) for p in points}) == 1:  # one population's round
+            return points
+    raise ValueError(f"no population checkpoint round held by every member of {[str(d) for d in run_dirs]} "
+                     "(from one population)")
+
+
+def population_members(run_dir: Path) -> tuple[str, ...] | None:
+    """The members (run directories) of the population that wrote the run's newest population checkpoint."""
+    rounds = population_rounds(run_dir)
+    meta = _meta(rounds[max(rounds)]) if rounds else None
+    return tuple(meta["members"]) if meta and "members" in meta else None

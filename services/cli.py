@@ -22,49 +22,66 @@ from pathlib import Path
 from common.config import ConfigError, RunConfig, from_dict, load_config
 
 
-def _population(args: argparse.Namespace) -> int:
-    """`ecl train --seeds` (a fresh population) or several `--resume` directories (a population resumed)."""
+def _population_configs(args: argparse.Namespace) -> tuple[list[RunConfig], list[Path], list[Path]] | str:
+    """(member configs, run directories, resume points) from the command line, or the reason to refuse."""
     import yaml
 
     from common.checkpoint import resume_points
     from common.config import apply_overrides, to_dict
     from common.runs import default_run_id
-    from services.population_serial import PopulationSerial
 
     if args.resume:
+        if args.seeds or args.config or args.run_id or args.run_ids:
+            return "--resume takes the members' run directories only (their config.yaml says the rest)"
         dirs = [Path(d) for d in args.resume]
         missing = [str(d) for d in dirs if not (d / "config.yaml").is_file()]
         if missing:
-            print(f"ecl train: not a run directory (no config.yaml): {', '.join(missing)}", file=sys.stderr)
-            return 2
-        cfgs = [from_dict(RunConfig, apply_overrides(yaml.safe_load((d / "config.yaml").read_text()), args.set))
-                for d in dirs]
-    else:
-        if not args.config:
-            print("ecl train: --seeds needs --config FILE", file=sys.stderr)
-            return 2
+            return f"not a run directory (no config.yaml): {', '.join(missing)}"
         try:
-            seeds = [int(x) for x in args.seeds.split(",") if x.strip()]
-        except ValueError:
-            print(f"ecl train: --seeds must be comma-separated ints, got {args.seeds!r}", file=sys.stderr)
-            return 2
-        ids = [x for x in args.run_ids.split(",") if x.strip()] if args.run_ids else []
-        if ids and len(ids) != len(seeds):
-            print(f"ecl train: {len(ids)} --run-ids for {len(seeds)} --seeds", file=sys.stderr)
-            return 2
-        cfgs = []
-        for k, seed in enumerate(seeds):
-            cfg = load_config(args.config, [*args.set, f"seed={seed}"])
-            cfgs.append(from_dict(RunConfig, {**to_dict(cfg), "run_id": ids[k] if ids else default_run_id(cfg)}))
-        dirs = [Path(c.runs_dir) / c.run_id for c in cfgs]
-    trainer = PopulationSerial(cfgs, dirs)
-    if args.resume:
-        try:
-            points = resume_points(dirs)
-        except ValueError as exc:
-            print(f"ecl train: {exc}", file=sys.stderr)
-            return 2
-        trainer.restore(points)
+            points = resume_points(dirs)  # checked before anything is written
+            cfgs = [from_dict(RunConfig, apply_overrides(yaml.safe_load((d / "config.yaml").read_text()), args.set))
+                    for d in dirs]
+        except (ValueError, yaml.YAMLError) as exc:
+            return str(exc)
+        return cfgs, dirs, points
+    if not args.config:
+        return "--seeds needs --config FILE"
+    if args.run_id:
+        return "--run-id names one run; a population takes --run-ids, one per seed"
+    try:
+        seeds = [int(x) for x in args.seeds.split(",") if x.strip()]
+    except ValueError:
+        return f"--seeds must be comma-separated ints, got {args.seeds!r}"
+    ids = [x for x in args.run_ids.split(",") if x.strip()] if args.run_ids else []
+    if ids and len(ids) != len(seeds):
+        return f"{len(ids)} --run-ids for {len(seeds)} --seeds"
+    cfgs = []
+    for k, seed in enumerate(seeds):
+        cfg = load_config(args.config, [*args.set, f"seed={seed}"])
+        cfgs.append(from_dict(RunConfig, {**to_dict(cfg), "run_id": ids[k] if ids else default_run_id(cfg)}))
+    return cfgs, [Path(c.runs_dir) / c.run_id for c in cfgs], []
+
+
+def _population(args: argparse.Namespace) -> int:
+    """`ecl train --seeds` (a fresh population) or several `--resume` directories (a population resumed)."""
+    from common.replay import RateLimiterError
+    from services.population_serial import PopulationSerial
+
+    found = _population_configs(args)
+    if isinstance(found, str):
+        print(f"ecl train: {found}", file=sys.stderr)
+        return 2
+    cfgs, dirs, points = found
+    try:
+        trainer = PopulationSerial(cfgs, dirs)
+        if points:
+            trainer.restore(points)
+    except (RateLimiterError, ValueError, RuntimeError) as exc:  # ConfigError is main()'s
+        if isinstance(exc, ConfigError):
+            raise
+        print(f"ecl train: cannot {'resume' if points else 'start'} the population: {exc}", file=sys.stderr)
+        return 2
+    if points:
         print(f"resumed {len(dirs)} members at env steps {[c.env_steps for c in trainer.counters]}", file=sys.stderr)
     print(f"run directories: {' '.join(str(d) for d in dirs)}", file=sys.stderr)
     summaries = trainer.run(progress=not args.no_progress)

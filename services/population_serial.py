@@ -20,8 +20,11 @@ checkpoint carries the population `round`, and resuming takes the newest round e
 crash between two members' writes costs one interval, never a mixed state. A member at `train.total_steps`
 waits for the others.
 
-A member's numbers do not depend on which other members share its population, up to float rounding of the
-wider kernels (tests/test_population_serial.py); they are not the numbers of the same seed under `ecl train`
+With the vectorised envs (every member's episodes end together) a member's numbers do not depend on which
+other members share its population, up to float rounding of the wider kernels (tests/test_population_serial.py).
+With listed envs whose episodes end at different steps (MACCSP) they do, a little: updates run while every
+member's limiter grants a batch, so a member that waits at a checkpoint or has fewer inserts holds the others'
+updates back for up to one episode. Either way they are not the numbers of the same seed under `ecl train`
 alone, whose env resets, exploration draws and sample batches come from other streams.
 """
 
@@ -45,7 +48,7 @@ from common.envs.members import make_member_envs
 from common.learner import Batch, critic_values, make_learner
 from common.metrics import MetricsWriter
 from common.overestimation import measure
-from common.pacing import beta, check_pacing
+from common.pacing import beta, check_pacing, replay_config
 from common.population import (
     check_population,
     make_population,
@@ -114,7 +117,7 @@ class PopulationSerial:
         self.envs = make_member_envs(self.cfg.env, [member_env_seed(c) for c in cfgs])
         self.spec = self.envs.spec
         self.pop = make_population(self.spec, cfgs)
-        self.tables: list[Table] = [make_table(c.replay, self.spec) for c in cfgs]
+        self.tables: list[Table] = [make_table(replay_config(c), self.spec) for c in cfgs]  # the pacing defaults too
         check_pacing(self.tables[0], self.cfg)
         self.explore_rngs = [np.random.default_rng([c.seed, 1]) for c in cfgs]
         self.sample_rngs = [np.random.default_rng(c.seed + 11) for c in cfgs]  # the buffer's generator
@@ -184,7 +187,11 @@ class PopulationSerial:
                 if rows.any():
                     self.pending[k].append({key: col[rows, k] for key, col in zip(KEYS, cols[:-1], strict=True)})
         for k, table in enumerate(self.tables):
-            while self.pending[k] and table.can_insert(len(self.pending[k][0]["obs"])):
+            while self.pending[k]:
+                n = len(self.pending[k][0]["obs"])
+                table.rate_limiter.check_request(n, inserting=True)  # an insert no sampling could ever admit
+                if not table.can_insert(n):
+                    break
                 table.insert(self.pending[k].pop(0))
 
     def learn(self) -> int:
@@ -277,8 +284,9 @@ class PopulationSerial:
                     "explore_rng": self.explore_rngs[k].bit_generator.state,
                     "sample_rng": self.sample_rngs[k].bit_generator.state, "env": self.envs.member_state(k),
                     "recent": [r.tolist() for r in self.recent[k]], "last_metrics": self.last_metrics[k]}
-            tensors = member(self.pop, k).state_dict()
-            paths.append(ckpt.save_checkpoint(d / "checkpoints", f"step_{c.env_steps}", tensors, arrays, meta))
+            tensors = member(self.pop, k).state_dict()  # named by round: a member waiting at its budget is saved
+            name = f"step_{c.env_steps}_r{self.round}"  # again each round, and must not replace its previous one
+            paths.append(ckpt.save_checkpoint(d / "checkpoints", name, tensors, arrays, meta))
         self.checkpoint_due = False
         return paths
 
@@ -332,8 +340,9 @@ class PopulationSerial:
                 self.step()
                 low = min(c.env_steps for c in self.counters)
                 if progress and low // 1000 != done_steps // 1000:
+                    seen = [np.mean(r, 0) for r in self.recent if r]
                     bar.update(low, sum(c.episodes for c in self.counters) // self.size,
-                               self.team_means(np.mean([np.mean(r, 0) for r in self.recent if r], 0)))
+                               self.team_means(np.mean(seen, 0)) if seen else {})
                 done_steps = low
             for k, c in enumerate(self.counters):
                 if c.last_eval != c.env_steps or not self.summaries[k]:
@@ -357,13 +366,21 @@ class PopulationSerial:
 
 
 def _pending_arrays(chunks: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
-    """Transitions a full rate limiter has not yet taken, as arrays for the checkpoint's npz."""
+    """Transitions a full rate limiter has not yet taken, as arrays for the checkpoint's npz (with the chunk
+    lengths: each chunk goes in whole when the limiter has room for it, so the boundaries are state too)."""
     if not chunks:
         return {}
-    return {f"pending/{k}": np.concatenate([c[k] for c in chunks]) for k in KEYS}
+    out = {f"pending/{k}": np.concatenate([c[k] for c in chunks]) for k in KEYS}
+    out["pending/lengths"] = np.asarray([len(c["obs"]) for c in chunks], np.int64)
+    return out
 
 
 def _pending_from(arrays: dict[str, np.ndarray]) -> list[dict[str, np.ndarray]]:
     if "pending/obs" not in arrays:
         return []
-    return [{k: np.asarray(arrays[f"pending/{k}"]) for k in KEYS}]
+    lengths = np.asarray(arrays["pending/lengths"], np.int64)
+    if lengths.sum() != len(arrays["pending/obs"]) or (lengths <= 0).any():
+        raise ValueError(f"pending/lengths {lengths.tolist()} do not cover the {len(arrays['pending/obs'])} rows")
+    bounds = np.cumsum(lengths)[:-1]
+    parts = {k: np.split(np.asarray(arrays[f"pending/{k}"]), bounds) for k in KEYS}
+    return [{k: parts[k][i] for k in KEYS} for i in range(len(lengths))]

@@ -132,4 +132,52 @@ def test_train_seeds_command_line_refuses_bad_input_before_training(tmp_path: Pa
     assert main([*base, "--seeds", "0,1", "--run-ids", "a"]) == 2 and "1 --run-ids for 2" in capsys.readouterr().err
     assert main([*base, "--seeds", "3,3"]) == 2 and "distinct seeds" in capsys.readouterr().err
     assert main(["train", "--resume", str(tmp_path / "nope"), "--resume", str(tmp_path / "nope2")]) == 2
+    assert main(["train", "--resume", str(tmp_path / "nope"), "--seeds", "1,2"]) == 2
+    assert "--resume takes the members' run directories only" in capsys.readouterr().err
+    assert main([*base, "--seeds", "0,1", "--run-id", "x"]) == 2 and "--run-ids" in capsys.readouterr().err
     assert not any(tmp_path.iterdir())  # nothing was created
+
+
+def test_population_tables_get_the_pacing_defaults_serial_mode_gets(tmp_path: Path) -> None:
+    from common.pacing import replay_config
+    from common.replay.factory import make_rate_limiter
+
+    sets = ["replay.samples_per_insert=null", "replay.error_buffer=null"]
+    p = PopulationSerial(cfgs([0, 1], VEC, *sets), [tmp_path / "a", tmp_path / "b"])
+    want = make_rate_limiter(replay_config(p.cfg))
+    got = p.tables[0].rate_limiter
+    assert type(got) is type(want) and got.describe() == want.describe()  # a ratio limiter, not MinSize
+    p.close()
+
+
+def test_pending_chunks_keep_their_boundaries_through_a_checkpoint() -> None:
+    from services.population_serial import _pending_arrays, _pending_from
+
+    rng = np.random.default_rng(0)
+    chunks = [{k: rng.normal(size=(n, 2)) for k in ("obs", "act", "rew", "next_obs", "terminated", "truncated")}
+              for n in (50, 50, 7)]
+    back = _pending_from(_pending_arrays(chunks))
+    assert [len(c["obs"]) for c in back] == [50, 50, 7]
+    for a, b in zip(chunks, back, strict=True):
+        assert all(np.array_equal(a[k], b[k]) for k in a)
+    assert _pending_from({}) == []
+
+
+def _fake_round(run_dir: Path, steps: int, rnd: int, members: list[str]) -> None:
+    meta = {"engine": "population", "round": rnd, "members": members, "counters": {"env_steps": steps}}
+    ckpt.save_checkpoint(run_dir / "checkpoints", f"step_{steps}_r{rnd}", {}, {}, meta)
+
+
+def test_a_member_saved_again_at_its_budget_keeps_its_previous_round(tmp_path: Path) -> None:
+    for rnd in (2, 3, 4, 5):
+        _fake_round(tmp_path / "a", 400, rnd, ["a", "b"])  # waiting at its budget: same steps every round
+    names = sorted(p.name for p in (tmp_path / "a" / "checkpoints").glob("step_*"))
+    assert names == ["step_400_r4", "step_400_r5"]
+
+
+def test_resume_never_stacks_members_of_two_populations(tmp_path: Path) -> None:
+    for d, members in (("a", ["a", "b"]), ("b", ["a", "b"]), ("c", ["c"])):
+        _fake_round(tmp_path / d, 100, 1, members)
+    assert len(resume_points([tmp_path / "a", tmp_path / "b"])) == 2
+    with pytest.raises(ValueError, match="from one population"):
+        resume_points([tmp_path / "a", tmp_path / "c"])  # the same round number, another population

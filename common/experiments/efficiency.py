@@ -1,9 +1,9 @@
 """Sample efficiency and interval verdicts for the paper's claims: area under the learning curve, and
 ECL-MAD3PG against each baseline with a 95% interval and a three-way verdict.
 
-- AUC: a run's mean episode reward over all of training, i.e. the area under its per-episode learning curve
-  divided by the number of episodes (window fraction 1.0 of `runs.window_reward`); for the summed reward and
-  for each team. Per variant: the mean over seeds with a 95% bootstrap interval (arms.mean_interval).
+- AUC: the area under a run's learning curve along env steps divided by its steps, i.e. each episode's reward
+  weighted by its length (for MPE's equal-length episodes: the mean over all training episodes); for the
+  summed reward and for each team. Per variant: the mean over seeds with a 95% bootstrap interval (arms.mean_interval).
 - Verdicts: for a claim "ECL-MAD3PG is better than B on metric m", the difference ECL − B with its bootstrap
   interval and Welch p (ablation.effect). **supported** when ECL-MAD3PG confidently beats every baseline
   (interval excludes 0 on the better side and p < 0.05), **not supported** when some baseline confidently beats
@@ -15,15 +15,29 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
+
 from common.experiments import ablation, arms, paper
-from common.experiments.runs import RunData, window_reward
+from common.experiments.runs import RunData, episode_value, window_reward
 
 OURS = "ecl_mad3pg"
 
 
+def auc_value(run: RunData, metric: str) -> float:
+    """The area under the run's learning curve along env steps, divided by its steps: each episode's reward
+    of `metric` ("sum" or a team) weighted by its length (equal lengths, as in MPE: the mean over episodes)."""
+    rows = run.episodes
+    if not rows:
+        return float("nan")
+    steps = np.asarray([r["step"] for r in rows], np.float64)
+    lengths = np.diff(steps, prepend=0.0)
+    values = np.asarray([episode_value(r, metric) for r in rows], np.float64)
+    return float(np.sum(values * lengths) / np.sum(lengths)) if lengths.sum() > 0 else float(values.mean())
+
+
 def auc_values(runs: list[RunData], metric: str) -> list[float]:
-    """One AUC per seed: the mean reward of `metric` ("sum" or a team) over every training episode."""
-    return [window_reward(r, metric, 1.0) for r in runs]
+    """One AUC per seed (auc_value)."""
+    return [auc_value(r, metric) for r in runs]
 
 
 def auc_stats(by_variant: dict[str, list[RunData]], teams: list[str]) -> dict[str, Any]:
@@ -43,6 +57,8 @@ def claim_verdict(effects: dict[str, dict[str, Any]]) -> str:
     if not effects:
         return "not checkable"
     verdicts = [e["verdict"] for e in effects.values()]
+    if any(v == "not enough seeds" for v in verdicts):
+        return "not checkable (fewer than 2 seeds on a side)"
     if any(v == "hurts" for v in verdicts):
         return "not supported"
     if all(v == "helps" for v in verdicts):

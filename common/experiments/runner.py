@@ -122,13 +122,21 @@ def plan_jobs(runs: list[tuple[RunSpec, str]], population: bool) -> list[Job]:
         groups.setdefault((run.env, run.variant or run.algo, state), []).append(run)
     jobs = []
     for (_, _, state), members in groups.items():
-        if state == "resume" and len(members) > 1:
+        if state != "resume":
+            jobs.append(Job(tuple(members), state, True))
+            continue
+        by_population: dict[tuple[str, ...] | None, list[RunSpec]] = {}  # who wrote each member's checkpoints
+        for m in members:
+            by_population.setdefault(ckpt.population_members(m.run_dir), []).append(m)
+        for population, group_ in by_population.items():
             try:
-                ckpt.resume_points([m.run_dir for m in members])
-            except ValueError:  # not one population's checkpoints: each resumes alone
-                jobs.extend(Job((m,), state, ckpt.is_population_checkpoint(m.run_dir)) for m in members)
+                if population is None or len(group_) < 2:
+                    raise ValueError("alone")
+                ckpt.resume_points([m.run_dir for m in group_])
+            except ValueError:  # not one population's round: each resumes alone, with its own engine
+                jobs.extend(Job((m,), state, ckpt.is_population_checkpoint(m.run_dir)) for m in group_)
                 continue
-        jobs.append(Job(tuple(members), state, True))
+            jobs.append(Job(tuple(group_), state, True))
     return jobs
 
 
