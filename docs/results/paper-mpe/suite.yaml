@@ -15,7 +15,7 @@
 # with mpe2 1.1.1, rewards to float32 rounding (tests/test_vecmpe_equivalence.py), mpe2's integrator.
 # Hyperparameters: configs/<env>/<algo>.yaml (paper Tables 4, 7, 16) plus the overrides below.
 name: paper-mpe
-budget: 100000
+budget: 300000
 envs: [simple_tag, simple_adversary]
 algorithms: [maddpg, matd3, permad3, ecl_mad3pg]
 seeds: [0, 1, 2, 3, 4]

@@ -46,7 +46,7 @@ explore:
   noise: 0.1
   warmup_steps: 1000
 train:
-  total_steps: 100000
+  total_steps: 300000
   update_every: 100
   updates_per_round: 25
   eval_every: 10000
