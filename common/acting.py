@@ -28,12 +28,16 @@ def actor_logits(actor: StackedActor, obs: np.ndarray) -> np.ndarray:
     return actor(x.to(next(actor.parameters()).device)).squeeze(1).cpu().numpy()
 
 
-def _split(logits: np.ndarray, spec: EnvSpec) -> list[np.ndarray]:
-    return np.split(logits, np.cumsum(spec.action_fields)[:-1], axis=-1)
-
-
 def greedy_from_logits(logits: np.ndarray, spec: EnvSpec) -> np.ndarray:
-    return np.stack([p.argmax(-1) for p in _split(logits, spec)], axis=-1).astype(np.int64)
+    """Per-field argmax: logits [..., action_dim] -> indices [..., n_fields] (any leading shape)."""
+    if spec.n_fields == 1:
+        return logits.argmax(-1)[..., None].astype(np.int64)
+    out = np.empty((*logits.shape[:-1], spec.n_fields), np.int64)
+    lo = 0
+    for f, width in enumerate(spec.action_fields):
+        out[..., f] = logits[..., lo:lo + width].argmax(-1)
+        lo += width
+    return out
 
 
 def sample_from_logits(logits: np.ndarray, spec: EnvSpec, rng: np.random.Generator) -> np.ndarray:
@@ -48,6 +52,32 @@ def explore_actions(logits: np.ndarray, spec: EnvSpec, cfg: ExploreConfig, rng: 
     greedy = greedy_from_logits(logits, spec)
     flip = rng.random(greedy.shape) < cfg.noise
     return np.where(flip, random_actions(spec, rng), greedy)
+
+
+def explore_members(logits: np.ndarray, spec: EnvSpec, cfg: ExploreConfig, rngs: list[np.random.Generator],
+                    members: np.ndarray, warm: np.ndarray) -> np.ndarray:
+    """A population's exploring actions [S, n_agents, n_fields] from its logits [S, n_agents, action_dim].
+
+    Member k (where `members[k]`) acts uniformly at random while `warm[k]`, else as `explore_actions` would
+    with its own generator `rngs[k]`: each member draws the same numbers in the same order as there, so its
+    actions do not depend on the other members; only the argmax work is shared (one call for all of them).
+    Members not acting get zeros."""
+    s = len(rngs)
+    out = np.zeros((s, spec.n_agents, spec.n_fields), np.int64)
+    learned = np.flatnonzero(members & ~warm)
+    for k in np.flatnonzero(members & warm):
+        out[k] = random_actions(spec, rngs[k])
+    if not len(learned):
+        return out
+    if cfg.kind == "gumbel":
+        gumbel = np.stack([-np.log(-np.log(rngs[k].uniform(1e-10, 1.0, size=logits.shape[1:]))) for k in learned])
+        out[learned] = greedy_from_logits(logits[learned] + gumbel, spec)
+        return out
+    greedy = greedy_from_logits(logits[learned], spec)
+    for i, k in enumerate(learned):
+        flip = rngs[k].random(greedy.shape[1:]) < cfg.noise
+        out[k] = np.where(flip, random_actions(spec, rngs[k]), greedy[i])
+    return out
 
 
 class Policy:

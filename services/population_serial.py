@@ -41,7 +41,7 @@ import torch
 import yaml
 
 from common import checkpoint as ckpt
-from common.acting import explore_actions, random_actions
+from common.acting import explore_members
 from common.config import ConfigError, RunConfig, to_dict
 from common.envs import make_env
 from common.envs.members import make_member_envs
@@ -148,14 +148,8 @@ class PopulationSerial:
         s, n = self.size, self.spec.n_agents
         x = torch.from_numpy(np.ascontiguousarray(obs, np.float32)).reshape(s * n, 1, -1).to(self.pop.device)
         logits = self.pop.actor(x).reshape(s, n, -1).cpu().numpy()
-        out = np.zeros((s, n, self.spec.n_fields), np.int64)
-        for k in np.flatnonzero(active):
-            rng = self.explore_rngs[k]
-            if self.counters[k].env_steps < self.cfg.explore.warmup_steps:
-                out[k] = random_actions(self.spec, rng)
-            else:
-                out[k] = explore_actions(logits[k], self.spec, self.cfg.explore, rng)
-        return out
+        warm = np.array([c.env_steps < self.cfg.explore.warmup_steps for c in self.counters])
+        return explore_members(logits, self.spec, self.cfg.explore, self.explore_rngs, active, warm)
 
     def step(self) -> None:
         """One joint step of every active member; inserts and updates every `cluster.exp_batch` steps."""
