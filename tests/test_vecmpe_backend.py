@@ -148,7 +148,8 @@ def test_physics_suite_pairs_each_algorithm_with_both_integrators(tmp_path: Path
     configs = suite.check(tmp_path)
     seen = {(c.env.name, c.algo.name, c.env.kwargs["backend"], c.env.kwargs["integrator"]) for c in configs}
     want = {(e, a, b, i) for e in ENVS for a in ("ecl_mad3pg", "matd3", "maddpg")
-            for b, i in (("mpe2", "mpe2"), ("vecmpe", "original"))}
-    assert seen == want
-    assert len(suite.seeds) >= 3 and len(configs) == len(want) * len(suite.seeds)
-    assert {c.train.total_steps for c in configs} == {25000}
+            for b, i in (("vecmpe", "mpe2"), ("vecmpe", "original"))}
+    assert seen == want  # one backend for both arms: they differ in the integrator only
+    assert suite.engine == "population"
+    assert len(suite.seeds) >= 5 and len(configs) == len(want) * len(suite.seeds)
+    assert {c.train.total_steps for c in configs} == {100000}
