@@ -152,4 +152,4 @@ def test_physics_suite_pairs_each_algorithm_with_both_integrators(tmp_path: Path
     assert seen == want  # one backend for both arms: they differ in the integrator only
     assert suite.engine == "population"
     assert len(suite.seeds) >= 5 and len(configs) == len(want) * len(suite.seeds)
-    assert {c.train.total_steps for c in configs} == {100000}
+    assert {c.train.total_steps for c in configs} == {50000}

@@ -10,25 +10,26 @@
 #   ecl experiment --suite configs/experiments/physics-mpe.yaml --parallel 2
 #   ecl report runs/experiments/physics-mpe --crossplay-episodes 0     # -> docs/results/physics-mpe/
 #
-# Budget (env steps = joint transitions; an episode is 25 steps): 100k per run, 4x the first report's 25k
-# (3 seeds, real mpe2 package for the mpe2 arm). Cost, from paper-mpe's population jobs on this machine
-# (2026-12-16/17, two jobs at a time): ~220-290 s per 100k steps x 5 members, so ~12 x 260 s / 2 ~ 26 min.
-# Disk: a checkpoint holds the replay's written rows (simple_tag ~0.6 kB per row: 100k rows ~ 60 MB per member).
+# Budget (env steps = joint transitions; an episode is 25 steps): 50k per run, 2x the first report's 25k
+# (3 seeds, real mpe2 package for the mpe2 arm). Cost on this machine as measured on 2026-12-17 (a host ~2.3x
+# slower on Python-bound work than 2026-12-16's: mpe2 simple_tag 1021 vs 2571 random steps/s): a population of
+# 5 ~160 env steps/s per member on simple_tag, so ~5 min per job and ~30 min for the suite at --parallel 2.
+# Disk: a checkpoint holds the replay's written rows (simple_tag ~0.6 kB per row: 50k rows ~ 30 MB per member).
 # The budget must reach the first update: the suite is refused at start-up if budget < replay.min_size_to_sample
 # (1024, rounded up to train.update_every) or <= explore.warmup_steps (1000) (common/experiments/budget.py).
 #
 # Hyperparameters: configs/<env>/<algo>.yaml (paper Tables 4, 7, 16) plus the overrides below.
 name: physics-mpe
-budget: 100000
+budget: 50000
 envs: [simple_tag, simple_adversary]
 arms: [mpe2, original]   # report: does the integrator change who wins? (common/experiments/arms.py)
 seeds: [0, 1, 2, 3, 4]
 engine: population
-window: 0.5            # report: average reward over episodes in the last 50% of training (steps 50k-100k)
+window: 0.5            # report: average reward over episodes in the last 50% of training (steps 25k-50k)
 overrides:
-  - train.eval_every=10000        # 10 evals: points of the Q-vs-return curves
+  - train.eval_every=10000        # 5 evals: points of the Q-vs-return curves
   - train.eval_episodes=10
-  - train.checkpoint_every=50000  # an interrupted job loses at most one interval
+  - train.checkpoint_every=25000  # an interrupted job loses at most one interval
   - train.log_every_episodes=10
 variants:
   ecl_mad3pg_mpe2:
