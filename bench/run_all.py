@@ -1,7 +1,8 @@
 """`make bench`: every benchmark in one run; prints each result and writes bench/results/<name>.json.
 
 Each benchmark measures its baseline in the same process and run and reports ratios, so figures from
-different machines or loads are comparable only as ratios.
+different machines or loads are comparable only as ratios. Every record also carries `host`, this machine's
+speed measured just before the benchmark (bench/host.py), so absolute rates of two runs can be compared.
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ import os
 import sys
 import time
 from pathlib import Path
+
+from bench.host import calibrate
 
 BENCHES = ("bench_learner", "bench_update", "bench_replay", "bench_maccsp_env", "bench_vecmpe", "bench_cluster",
            "bench_population", "bench_agilerl")
@@ -31,6 +34,8 @@ def main(argv: list[str]) -> int:
             continue
         t0 = time.time()
         print(f"== {name}", flush=True)
+        host = calibrate()
+        print(f"   host: {host}", flush=True)
         try:
             result = module.run(quick=quick)
         except Exception as exc:  # one failing benchmark must not hide the others
@@ -38,7 +43,7 @@ def main(argv: list[str]) -> int:
             failed += 1
             continue
         record = {"benchmark": name, "seconds": round(time.time() - t0, 1), "cpus": os.cpu_count(),
-                  "time": time.strftime("%Y-%m-%dT%H:%M:%S"), "result": result}
+                  "time": time.strftime("%Y-%m-%dT%H:%M:%S"), "host": host, "result": result}
         result_name = getattr(module, "RESULT_NAME", name)  # a bench may name its own results file
         (OUT / f"{result_name}.json").write_text(json.dumps(record, indent=1) + "\n")
         print(json.dumps(result, indent=1), flush=True)
