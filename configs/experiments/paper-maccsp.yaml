@@ -16,18 +16,14 @@
 # this budget would then be out of reach.)  The paper trained 2M rounds; 250k steps = 2500 episodes.
 # Disk and memory: the replay is 500k slots x 4 UAVs x 67 floats x 2 (obs, next_obs) ~ 1.1 GB, in RAM per run
 # and in every checkpoint; the runner keeps only a finished run's last checkpoint (~13 GB for the suite).
-# Budget used for the committed results: 30000 env steps per run, 3 seeds, chosen to fit the session that
-# produced them (2026-12-17, rerun with the rebuilt dueling critic of issue 9 item 1; the report of 2026-12-13
-# had the first, state-only one). Each algorithm's 3 seeds train as one population job (engine: population,
-# services/population_serial.py; MACCSP's episodes end at different steps, so members wait for each other at
-# checkpoints and share the update schedule, see that module's docstring). The arithmetic above is for a closer
-# reproduction (budget 250000, ~2.2 h at --parallel 2 on 2026-12-13's host; issue 9 asks for >= 500k).
+# Budget used for the committed results: 30000 env steps per run (measured ~280 env steps/s per run when the
+# machine is quiet: ~2 min per run, ~12 min for the suite at --parallel 2), chosen to fit the session that
+# produced them; the arithmetic above is for a closer reproduction (budget 250000, ~2.2 h at --parallel 2).
 name: paper-maccsp
 budget: 30000
 envs: [maccsp]
 algorithms: [maddpg, matd3, permad3, ecl_mad3pg]
 seeds: [0, 1, 2]
-engine: population
 config: configs/maccsp/{algo}.yaml
 window: 0.5            # report: average reward over episodes in the last 50% of training (steps 125k-250k)
 overrides:
