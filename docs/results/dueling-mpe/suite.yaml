@@ -3,7 +3,9 @@
 # against MATD3; paper-mpe (300k steps) found both still behind MATD3. This suite isolates the critic at 4x the
 # ablation's budget: MATD3, and MATD3 with the dueling critic in each form (max: Eq. 19 as the paper writes it,
 # the default; mean: Wang et al.'s form; joint: the full (s, a) into the shared layer as Fig. 6b draws it).
-# 4 variants x 2 envs x 5 seeds = 40 runs in 8 population jobs (one per env and variant, its seeds stacked).
+# Then ECL-MAD3PG with the joint-input form (ecl_mad3pg_joint): does the reading that costs MATD3 nothing close
+# ECL-MAD3PG's gap to MATD3? (Added after the first 40 runs were in; `ecl experiment` keeps finished runs.)
+# 5 variants x 2 envs x 5 seeds = 50 runs in 10 population jobs (one per env and variant, its seeds stacked).
 #   ecl experiment --suite configs/experiments/dueling-mpe.yaml --parallel 2
 #   ecl report runs/experiments/dueling-mpe --crossplay-episodes 0    # -> docs/results/dueling-mpe/
 #
@@ -30,6 +32,10 @@ variants:
     algo: matd3
     label: MATD3 + dueling (joint input, Fig. 6b)
     overrides: [algo.dueling=true, algo.dueling_input=joint]
+  ecl_mad3pg_joint:
+    algo: ecl_mad3pg
+    label: ECL-MAD3PG (joint input, Fig. 6b)
+    overrides: [algo.dueling_input=joint]
 baseline: matd3        # report: every other run's effect on reward and Q RMSE is measured against MATD3
 seeds: [0, 1, 2, 3, 4]
 engine: population
