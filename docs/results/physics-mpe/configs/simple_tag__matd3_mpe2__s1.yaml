@@ -5,7 +5,7 @@ env:
   name: simple_tag
   max_cycles: 25
   kwargs:
-    backend: mpe2
+    backend: vecmpe
     integrator: mpe2
 algo:
   name: matd3
@@ -26,6 +26,7 @@ algo:
   logit_reg: 0.001
   gumbel_tau: 1.0
   actor_uses_is_weights: false
+  device: cpu
 replay:
   kind: uniform
   capacity: 300000
@@ -46,12 +47,12 @@ explore:
   noise: 0.1
   warmup_steps: 1000
 train:
-  total_steps: 25000
+  total_steps: 50000
   update_every: 100
   updates_per_round: 25
-  eval_every: 5000
+  eval_every: 10000
   eval_episodes: 10
-  checkpoint_every: 12500
+  checkpoint_every: 25000
   log_every_episodes: 10
   torch_threads: 1
 cluster:
