@@ -4,8 +4,9 @@
 # ablation's budget: MATD3, and MATD3 with the dueling critic in each form (max: Eq. 19 as the paper writes it,
 # the default; mean: Wang et al.'s form; joint: the full (s, a) into the shared layer as Fig. 6b draws it).
 # Then ECL-MAD3PG with the joint-input form (ecl_mad3pg_joint): does the reading that costs MATD3 nothing close
-# ECL-MAD3PG's gap to MATD3? (Added after the first 40 runs were in; `ecl experiment` keeps finished runs.)
-# 5 variants x 2 envs x 5 seeds = 50 runs in 10 population jobs (one per env and variant, its seeds stacked).
+# ECL-MAD3PG's gap to MATD3? And ECL-MAD3PG as configured (others-input, max) at the same budget, to compare.
+# (Both added after the first 40 runs were in; `ecl experiment` keeps finished runs.)
+# 6 variants x 2 envs x 5 seeds = 60 runs in 12 population jobs (one per env and variant, its seeds stacked).
 #   ecl experiment --suite configs/experiments/dueling-mpe.yaml --parallel 2
 #   ecl report runs/experiments/dueling-mpe --crossplay-episodes 0    # -> docs/results/dueling-mpe/
 #
@@ -19,7 +20,7 @@
 name: dueling-mpe
 budget: 100000
 envs: [simple_tag, simple_adversary]
-algorithms: [matd3]
+algorithms: [matd3, ecl_mad3pg]
 variants:
   matd3_dueling:
     algo: matd3
