@@ -4,21 +4,23 @@
 # ablation's budget: MATD3, and MATD3 with the dueling critic in each form (max: Eq. 19 as the paper writes it,
 # the default; mean: Wang et al.'s form; joint: the full (s, a) into the shared layer as Fig. 6b draws it).
 # Then ECL-MAD3PG with the joint-input form (ecl_mad3pg_joint): does the reading that costs MATD3 nothing close
-# ECL-MAD3PG's gap to MATD3? (Added after the first 40 runs were in; `ecl experiment` keeps finished runs.)
-# 5 variants x 2 envs x 5 seeds = 50 runs in 10 population jobs (one per env and variant, its seeds stacked).
+# ECL-MAD3PG's gap to MATD3? And ECL-MAD3PG as configured (others-input, max) at the same budget, to compare.
+# (Both added after the first 40 runs were in; `ecl experiment` keeps finished runs.)
+# 6 variants x 2 envs x 5 seeds = 60 runs in 12 population jobs (one per env and variant, its seeds stacked).
 #   ecl experiment --suite configs/experiments/dueling-mpe.yaml --parallel 2
 #   ecl report runs/experiments/dueling-mpe --crossplay-episodes 0    # -> docs/results/dueling-mpe/
 #
-# Budget (env steps = joint transitions; an episode is 25 steps): 100k per run. Cost on this machine as measured
-# on 2026-12-17 (a host ~2.3x slower on Python-bound work than the one of 2026-12-16's benchmarks: mpe2
-# simple_tag 1021 vs 2571 random steps/s): a simple_tag population of 5 runs ~160 env steps/s per member, so
-# ~10-16 min per job, ~50 min for the suite at --parallel 2. The variants of each env differ from MATD3 only in
+# Budget (env steps = joint transitions; an episode is 25 steps): 100k per run. Wall time per population job as
+# measured on 2026-12-17 (a host ~2.3x slower on Python-bound work than the one of 2026-12-16's benchmarks: mpe2
+# simple_tag 1021 vs 2571 random steps/s; two jobs at a time, the machine shared with tests for part of it):
+# MATD3 and the max / mean forms 11-13 min on simple_tag and 7-10 min on simple_adversary; the joint form 38
+# and 18 min; ECL-MAD3PG with the joint form 26 min on simple_adversary. The first 40 runs took 66 min. The variants of each env differ from MATD3 only in
 # the keys of their component (tests/test_ablation.py checks ablation-mpe's the same way).
 # Disk: a checkpoint holds the replay's written rows (simple_tag ~0.6 kB per row: 100k rows ~ 60 MB per member).
 name: dueling-mpe
 budget: 100000
 envs: [simple_tag, simple_adversary]
-algorithms: [matd3]
+algorithms: [matd3, ecl_mad3pg]
 variants:
   matd3_dueling:
     algo: matd3
