@@ -42,16 +42,23 @@ def greedy_from_logits(logits: np.ndarray, spec: EnvSpec) -> np.ndarray:
 
 def sample_from_logits(logits: np.ndarray, spec: EnvSpec, rng: np.random.Generator) -> np.ndarray:
     """Gumbel-max: argmax(logits + Gumbel noise) is a sample of softmax(logits)."""
-    gumbel = -np.log(-np.log(rng.uniform(1e-10, 1.0, size=logits.shape)))
-    return greedy_from_logits(logits + gumbel, spec)
+    return greedy_from_logits(logits + _gumbel(logits.shape, rng), spec)
+
+
+def _gumbel(shape: tuple[int, ...], rng: np.random.Generator) -> np.ndarray:
+    return -np.log(-np.log(rng.uniform(1e-10, 1.0, size=shape)))
+
+
+def _epsilon(greedy: np.ndarray, spec: EnvSpec, noise: float, rng: np.random.Generator) -> np.ndarray:
+    """Each index of `greedy` [n_agents, n_fields] replaced by a uniform one with probability `noise`."""
+    flip = rng.random(greedy.shape) < noise
+    return np.where(flip, random_actions(spec, rng), greedy)
 
 
 def explore_actions(logits: np.ndarray, spec: EnvSpec, cfg: ExploreConfig, rng: np.random.Generator) -> np.ndarray:
     if cfg.kind == "gumbel":
         return sample_from_logits(logits, spec, rng)
-    greedy = greedy_from_logits(logits, spec)
-    flip = rng.random(greedy.shape) < cfg.noise
-    return np.where(flip, random_actions(spec, rng), greedy)
+    return _epsilon(greedy_from_logits(logits, spec), spec, cfg.noise, rng)
 
 
 def explore_members(logits: np.ndarray, spec: EnvSpec, cfg: ExploreConfig, rngs: list[np.random.Generator],
@@ -70,13 +77,12 @@ def explore_members(logits: np.ndarray, spec: EnvSpec, cfg: ExploreConfig, rngs:
     if not len(learned):
         return out
     if cfg.kind == "gumbel":
-        gumbel = np.stack([-np.log(-np.log(rngs[k].uniform(1e-10, 1.0, size=logits.shape[1:]))) for k in learned])
+        gumbel = np.stack([_gumbel(logits.shape[1:], rngs[k]) for k in learned])
         out[learned] = greedy_from_logits(logits[learned] + gumbel, spec)
         return out
     greedy = greedy_from_logits(logits[learned], spec)
     for i, k in enumerate(learned):
-        flip = rngs[k].random(greedy.shape[1:]) < cfg.noise
-        out[k] = np.where(flip, random_actions(spec, rngs[k]), greedy[i])
+        out[k] = _epsilon(greedy[i], spec, cfg.noise, rngs[k])
     return out
 
 
