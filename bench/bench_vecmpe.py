@@ -46,7 +46,7 @@ def one_core() -> Iterator[int]:
         os.sched_setaffinity(0, old)
 
 
-def _mpe2_rate(env: Any, actions: list[list[int]], seed: int) -> float:
+def mpe2_rate(env: Any, actions: list[list[int]], seed: int) -> float:
     """Joint steps/s of an mpe2 parallel env over the rows of `actions`."""
     agents = list(env.possible_agents)
     env.reset(seed=seed)
@@ -80,7 +80,7 @@ def _bench_env(name: str, quick: bool) -> dict[str, Any]:
     ref_rates: list[float] = []
     vec_rates: dict[int, list[float]] = {n: [] for n in SIZES}
     for k in range(rounds):
-        ref_rates.append(_mpe2_rate(ref, ref_act, seed=k))
+        ref_rates.append(mpe2_rate(ref, ref_act, seed=k))
         for n in SIZES:
             vec_rates[n].append(_vec_rate(vec[n], acts[n], seed=k))
     base = max(ref_rates)

@@ -11,20 +11,20 @@ Ratios between benchmarks of one run do not need it; comparisons across runs do.
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import torch
 
+from bench.bench_update import per_second
+from bench.bench_vecmpe import mpe2_rate
+
 
 def _python_loop(seconds: float) -> float:
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
+    def loop() -> None:
         x = 0
         for i in range(100_000):
             x += i
-        n += 100_000
-    return n / (time.perf_counter() - t0) / 1e6
+
+    return per_second(loop, seconds) * 0.1
 
 
 def _baddbmm(seconds: float) -> float:
@@ -34,14 +34,7 @@ def _baddbmm(seconds: float) -> float:
         g = torch.Generator().manual_seed(0)
         a, w, b = (torch.randn(8, 256, 84, generator=g), torch.randn(8, 84, 64, generator=g),
                    torch.randn(8, 1, 64, generator=g))
-        for _ in range(20):
-            torch.baddbmm(b, a, w)
-        n, t0 = 0, time.perf_counter()
-        while time.perf_counter() - t0 < seconds:
-            for _ in range(50):
-                torch.baddbmm(b, a, w)
-            n += 50
-        return 2 * 8 * 256 * 84 * 64 * n / (time.perf_counter() - t0) / 1e9
+        return per_second(lambda: torch.baddbmm(b, a, w), seconds) * 2 * 8 * 256 * 84 * 64 / 1e9
     finally:
         torch.set_num_threads(threads)
 
@@ -50,16 +43,11 @@ def _mpe2_tag(seconds: float) -> float:
     from mpe2 import simple_tag_v3
 
     env = simple_tag_v3.parallel_env(max_cycles=25, continuous_actions=False)
-    env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        _, _, term, trunc, _ = env.step({a: int(rng.integers(5)) for a in env.agents})
-        n += 1
-        if any(term.values()) or any(trunc.values()):
-            env.reset()
-    env.close()
-    return n / (time.perf_counter() - t0)
+    actions = np.random.default_rng(0).integers(0, 5, size=(max(25, int(2000 * seconds)), len(env.possible_agents)))
+    try:
+        return mpe2_rate(env, actions.tolist(), seed=0)
+    finally:
+        env.close()
 
 
 def calibrate(seconds: float = 1.0) -> dict[str, float]:
