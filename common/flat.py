@@ -53,6 +53,15 @@ class FlatParams:
             p.grad = g
         self.param.grad = self.grad
 
+    def set_grads(self, grads: list[torch.Tensor]) -> None:
+        """Write one gradient per parameter (in parameter order) into the gradient buffer, in one copy."""
+        self._check()
+        used = self.offsets[-1] + self.params[-1].numel()
+        torch.cat([g.reshape(-1) for g in grads], out=self.grad[:used])
+        for p, g in zip(self.params, self._grads, strict=True):
+            p.grad = g
+        self.param.grad = self.grad
+
     def _check(self) -> None:
         if self.params[0].data_ptr() != self.data.data_ptr():
             raise RuntimeError("a parameter no longer lives in its flat buffer (module moved or deep-copied "

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from common import losses
+from common import gradients, losses
 from common.config import AlgoConfig, ConfigError
 from common.flat import FlatParams
 from common.networks import StackedActor, StackedCritic, one_hot_actions
@@ -258,14 +258,30 @@ def _step(opt: torch.optim.Optimizer, loss: torch.Tensor, flat: FlatParams, layo
     return norm
 
 
+def _apply(opt: torch.optim.Optimizer, grads: list[torch.Tensor], flat: FlatParams, layout: tuple[int, int],
+           clip: float) -> torch.Tensor:
+    """`_step` for hand-written gradients (common/gradients.py): write them, clip per seed, one Adam step."""
+    with torch.no_grad():
+        flat.set_grads(grads)
+        norm = clip_per_seed(flat.params, layout, clip)
+    adam_step(opt)
+    return norm
+
+
 def _critic_step(state: LearnerState, batch: Batch, joint: torch.Tensor) -> tuple[dict, torch.Tensor]:
     """Lifted batch, joint one-hots [S, B, nA] -> per-seed metric tensors [S], |δ| priorities [S, B]."""
     noise = _target_noise(state, batch.next_obs)
-    per_seed, priorities, q_mean, y_mean = losses.run(
-        losses.critic_loss, state.critic, state.target_actor, state.target_critic, state.spec, state.cfg,
-        batch.obs, joint, batch.rew, batch.next_obs, batch.terminated, batch.weights, noise)
-    grad = _step(state.critic_opt, per_seed.sum(), state.flat["critic"], state.critic.seed_layout,
-                 state.cfg.grad_clip)
+    if gradients.supported(state.critic):
+        grads, (per_seed, priorities, q_mean, y_mean) = losses.run(
+            gradients.critic_loss_grads, state.critic, state.target_actor, state.target_critic, state.spec,
+            state.cfg, batch.obs, joint, batch.rew, batch.next_obs, batch.terminated, batch.weights, noise)
+        grad = _apply(state.critic_opt, grads, state.flat["critic"], state.critic.seed_layout, state.cfg.grad_clip)
+    else:
+        per_seed, priorities, q_mean, y_mean = losses.run(
+            losses.critic_loss, state.critic, state.target_actor, state.target_critic, state.spec, state.cfg,
+            batch.obs, joint, batch.rew, batch.next_obs, batch.terminated, batch.weights, noise)
+        grad = _step(state.critic_opt, per_seed.sum(), state.flat["critic"], state.critic.seed_layout,
+                     state.cfg.grad_clip)
     metrics = {"losses/critic": per_seed.detach(), "losses/critic_grad_norm": grad, "q/mean": q_mean,
                "q/target_mean": y_mean}
     return metrics, priorities
@@ -281,13 +297,19 @@ def _actor_step(state: LearnerState, batch: Batch, base: torch.Tensor) -> dict:
     """Lifted batch, base one-hots [S, B, n, A] -> per-seed metric tensors [S]."""
     cfg, spec = state.cfg, state.spec
     u = _draw(state, (spec.n_agents, batch.obs.shape[1], spec.action_dim), normal=False)
-    state.critic.requires_grad_(False)
-    try:
-        pg, reg = losses.run(losses.actor_loss, state.actor, state.critic, spec, cfg, batch.obs, base,
-                             batch.weights, u)
-    finally:
-        state.critic.requires_grad_(True)
-    grad = _step(state.actor_opt, (pg + reg).sum(), state.flat["actor"], state.actor.seed_layout, cfg.grad_clip)
+    if gradients.supported(state.critic):
+        grads, (pg, reg) = losses.run(gradients.actor_loss_grads, state.actor, state.critic, spec, cfg, batch.obs,
+                                      base, batch.weights, u)
+        grad = _apply(state.actor_opt, grads, state.flat["actor"], state.actor.seed_layout, cfg.grad_clip)
+    else:
+        state.critic.requires_grad_(False)
+        try:
+            pg, reg = losses.run(losses.actor_loss, state.actor, state.critic, spec, cfg, batch.obs, base,
+                                 batch.weights, u)
+        finally:
+            state.critic.requires_grad_(True)
+        grad = _step(state.actor_opt, (pg + reg).sum(), state.flat["actor"], state.actor.seed_layout,
+                     cfg.grad_clip)
     state.actor_updates += 1
     return {"losses/actor": pg.detach(), "losses/actor_grad_norm": grad}
 
