@@ -274,12 +274,13 @@ def _critic_step(state: LearnerState, batch: Batch, joint: torch.Tensor) -> tupl
     if gradients.supported(state.critic):
         grads, (per_seed, priorities, q_mean, y_mean) = losses.run(
             gradients.critic_loss_grads, state.critic, state.target_actor, state.target_critic, state.spec,
-            state.cfg, batch.obs, joint, batch.rew, batch.next_obs, batch.terminated, batch.weights, noise)
+            state.cfg, batch.obs, joint, batch.rew, batch.next_obs, batch.terminated, batch.weights, noise, compiled=state.cfg.compile)
         grad = _apply(state.critic_opt, grads, state.flat["critic"], state.critic.seed_layout, state.cfg.grad_clip)
     else:
         per_seed, priorities, q_mean, y_mean = losses.run(
             losses.critic_loss, state.critic, state.target_actor, state.target_critic, state.spec, state.cfg,
-            batch.obs, joint, batch.rew, batch.next_obs, batch.terminated, batch.weights, noise)
+            batch.obs, joint, batch.rew, batch.next_obs, batch.terminated, batch.weights, noise,
+            compiled=state.cfg.compile)
         grad = _step(state.critic_opt, per_seed.sum(), state.flat["critic"], state.critic.seed_layout,
                      state.cfg.grad_clip)
     metrics = {"losses/critic": per_seed.detach(), "losses/critic_grad_norm": grad, "q/mean": q_mean,
@@ -299,13 +300,13 @@ def _actor_step(state: LearnerState, batch: Batch, base: torch.Tensor) -> dict:
     u = _draw(state, (spec.n_agents, batch.obs.shape[1], spec.action_dim), normal=False)
     if gradients.supported(state.critic):
         grads, (pg, reg) = losses.run(gradients.actor_loss_grads, state.actor, state.critic, spec, cfg, batch.obs,
-                                      base, batch.weights, u)
+                                      base, batch.weights, u, compiled=cfg.compile)
         grad = _apply(state.actor_opt, grads, state.flat["actor"], state.actor.seed_layout, cfg.grad_clip)
     else:
         state.critic.requires_grad_(False)
         try:
             pg, reg = losses.run(losses.actor_loss, state.actor, state.critic, spec, cfg, batch.obs, base,
-                                 batch.weights, u)
+                                 batch.weights, u, compiled=cfg.compile)
         finally:
             state.critic.requires_grad_(True)
         grad = _step(state.actor_opt, (pg + reg).sum(), state.flat["actor"], state.actor.seed_layout,

@@ -4,7 +4,7 @@ Everything between the batch and `backward()` lives here: target actions, TD tar
 the actor's Gumbel action, mixed joint actions and policy loss. Random draws are made by the caller (one
 generator per seed) and passed in, so the functions have no state and compile to one graph each.
 
-`ECL_COMPILE=1` in the environment (or `set_compile(True)`) runs them through `torch.compile` (inductor):
+`algo.compile: true`, `ECL_COMPILE=1` in the environment or `set_compile(True)` runs them through `torch.compile` (inductor):
 on a 2-core CPU at hidden 64 it fuses the elementwise glue and cuts dispatch, at the price of a build of
 tens of seconds per shape on first use (bench/bench_update.py measures both). Off by default: tests, short
 runs and services that restart often would pay the build every time. A compile that fails falls back to
@@ -39,9 +39,10 @@ def set_compile(on: bool) -> None:
     _compile = on
 
 
-def run(fn: Callable, *args: Any) -> Any:
-    """fn(*args), compiled when the switch is on; a failed compile warns once and stays eager."""
-    if not _compile:
+def run(fn: Callable, *args: Any, compiled: bool = False) -> Any:
+    """fn(*args), compiled when the switch is on (or `compiled`, e.g. algo.compile); a failed compile warns once
+    and stays eager."""
+    if not (_compile or compiled):
         return fn(*args)
     impl = _compiled.get(fn)
     if impl is None:
