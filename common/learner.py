@@ -274,7 +274,8 @@ def _critic_step(state: LearnerState, batch: Batch, joint: torch.Tensor) -> tupl
     if gradients.supported(state.critic):
         grads, (per_seed, priorities, q_mean, y_mean) = losses.run(
             gradients.critic_loss_grads, state.critic, state.target_actor, state.target_critic, state.spec,
-            state.cfg, batch.obs, joint, batch.rew, batch.next_obs, batch.terminated, batch.weights, noise, compiled=state.cfg.compile)
+            state.cfg, batch.obs, joint, batch.rew, batch.next_obs, batch.terminated, batch.weights, noise,
+            compiled=state.cfg.compile)
         grad = _apply(state.critic_opt, grads, state.flat["critic"], state.critic.seed_layout, state.cfg.grad_clip)
     else:
         per_seed, priorities, q_mean, y_mean = losses.run(
