@@ -4,11 +4,13 @@ Everything between the batch and `backward()` lives here: target actions, TD tar
 the actor's Gumbel action, mixed joint actions and policy loss. Random draws are made by the caller (one
 generator per seed) and passed in, so the functions have no state and compile to one graph each.
 
-`algo.compile: true`, `ECL_COMPILE=1` in the environment or `set_compile(True)` runs them through
-`torch.compile` (inductor): on a 2-core CPU at hidden 64 it fuses the elementwise glue and cuts dispatch, at the price of a build of
-tens of seconds per shape on first use (bench/bench_update.py measures both). Off by default: tests, short
-runs and services that restart often would pay the build every time. A compile that fails falls back to
-eager with a warning. Compiled numbers equal eager ones to float rounding (tests/test_update_speed.py).
+`algo.compile: true`, `ECL_COMPILE=1` in the environment or `set_compile(True)` runs them (and the
+hand-written gradients of common/gradients.py) through `torch.compile` (inductor), which fuses the elementwise
+glue, at the price of a build of ~20 s per shape on first use. Measured on 2026-12-17 (bench/bench_update.py):
+1.3-1.7x the eager single-seed update, but no faster end to end for a population of 5 at batch 64, where the
+matmuls dominate. Off by default: tests, short runs and services that restart often would pay the build every
+time. A compile that fails falls back to eager with a warning. Compiled numbers equal eager ones to float
+rounding (tests/test_update_speed.py).
 """
 
 from __future__ import annotations
