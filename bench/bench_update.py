@@ -5,6 +5,8 @@ Every figure is a ratio measured in the same process, interleaved, one torch thr
   dispatch mode; FLOPs = 2·m·k·n each) against (a) the issue's yardstick, plain `torch.baddbmm` + autograd
   backward of the same layers on leaf tensors, and (b) the raw aten matmul calls replayed on the same shapes
   and strides with no autograd at all. fraction = update rate / yardstick rate = achieved / yardstick GFLOP/s.
+- the update runs the hand-written gradients (common/gradients.py); the same update through autograd is timed
+  beside it (`handwritten_over_autograd`), and the yardstick replays the autograd formulation's layers.
 - compiled: the same update with the losses through torch.compile (ECL_COMPILE, common/losses.py).
 - population: S seeds in one stacked update against S separate learners updated in turn (seed-updates/s).
 - agents: updates/s and GFLOP per update for simple_tag with 3, 6, 12 adversaries and MACCSP with 2, 4, 8 UAVs.
@@ -27,7 +29,7 @@ import numpy as np
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 
-from common import losses
+from common import gradients, losses
 from common.config import AlgoConfig, EnvConfig, RunConfig
 from common.envs import make_env
 from common.learner import Batch, make_learner, update
@@ -134,29 +136,52 @@ def interleaved(fns: dict[str, Callable[[], None]], seconds: float, rounds: int 
     return {k: float(np.median(v)) for k, v in rates.items()}
 
 
-def update_flops(spec: EnvSpec, cfg: AlgoConfig, batch: Batch) -> tuple[float, list[tuple]]:
-    """Matmul FLOPs per update (mean over one policy_delay cycle) and the recorded calls of that cycle."""
+def update_flops(spec: EnvSpec, cfg: AlgoConfig, batch: Batch, manual: bool = True) -> tuple[float, list[tuple]]:
+    """Matmul FLOPs per update (mean over one policy_delay cycle) and the recorded calls of that cycle, with the
+    hand-written gradients (what the update runs) or through autograd (the yardstick's layers and flags)."""
     state = make_learner(spec, cfg, 0)
-    with MatmulRecorder() as rec:
-        for _ in range(cfg.policy_delay):
-            update(state, batch)
+    gradients.set_enabled(manual)
+    try:
+        with MatmulRecorder() as rec:
+            for _ in range(cfg.policy_delay):
+                update(state, batch)
+    finally:
+        gradients.set_enabled(True)
     return sum(flops(c) for c in rec.calls) / cfg.policy_delay, rec.calls
 
 
+def _autograd_update(state, batch: Batch) -> None:
+    gradients.set_enabled(False)
+    try:
+        update(state, batch)
+    finally:
+        gradients.set_enabled(True)
+
+
 def limit_row(spec: EnvSpec, cfg: AlgoConfig, size: int, seconds: float, compiled: bool) -> dict:
+    """The update (hand-written gradients) against the yardstick: every forward layer of the autograd
+    formulation as a plain baddbmm with autograd's backward. GFLOP/s are each side's own matmul work: the
+    hand-written backward skips some (the critic trunk's dX in the dueling actor loss), so the update's
+    fraction of the yardstick's GFLOP/s is below its rate ratio (`rate_over_plain_baddbmm`)."""
     batch = batch_for(spec, size, np.random.default_rng(0))
     work, calls = update_flops(spec, cfg, batch)
-    state = make_learner(spec, cfg, 0)
-    fns = {"update": partial(update, state, batch), "baddbmm_autograd": autograd_replay(calls),
-           "aten_matmuls": replay(calls)}
+    work_auto, calls_auto = update_flops(spec, cfg, batch, manual=False)
+    state, auto_state = make_learner(spec, cfg, 0), make_learner(spec, cfg, 0)
+    fns = {"update": partial(update, state, batch), "update_autograd": partial(_autograd_update, auto_state, batch),
+           "baddbmm_autograd": autograd_replay(calls_auto), "aten_matmuls": replay(calls)}
     rates = interleaved(fns, seconds)
     upd = rates["update"]
     plain = rates["baddbmm_autograd"] * cfg.policy_delay  # one replay = one policy cycle of updates
     raw = rates["aten_matmuls"] * cfg.policy_delay
-    row = {"batch": size, "updates_per_s": round(upd, 1), "gflop_per_update": round(work / 1e9, 5),
+    row = {"batch": size, "updates_per_s": round(upd, 1),
+           "autograd_updates_per_s": round(rates["update_autograd"], 1),
+           "handwritten_over_autograd": round(upd / rates["update_autograd"], 2),
+           "gflop_per_update": round(work / 1e9, 5), "autograd_gflop_per_update": round(work_auto / 1e9, 5),
            "achieved_gflops": round(work * upd / 1e9, 2),
-           "plain_baddbmm_backward_gflops": round(work * plain / 1e9, 2),
-           "fraction_of_plain_baddbmm": round(upd / plain, 3),
+           "plain_baddbmm_backward_gflops": round(work_auto * plain / 1e9, 2),
+           "fraction_of_plain_baddbmm": round(work * upd / (work_auto * plain), 3),
+           "rate_over_plain_baddbmm": round(upd / plain, 3),
+           "autograd_fraction_of_plain_baddbmm": round(rates["update_autograd"] / plain, 3),
            "raw_aten_matmul_gflops": round(work * raw / 1e9, 2), "fraction_of_raw_matmuls": round(upd / raw, 3),
            "matmul_calls_per_update": len(calls) / cfg.policy_delay}
     if compiled:

@@ -152,3 +152,18 @@ def test_switching_the_handwritten_gradients_off_uses_autograd_everywhere() -> N
     finally:
         gradients.set_enabled(True)
     assert gradients.supported(critic)
+
+
+@pytest.mark.parametrize("algo", list(ALGOS))
+def test_the_handwritten_backward_does_no_more_matmul_work_than_autograd(algo: str) -> None:
+    """bench_update's FLOP count of both formulations: the same forward layers, and a backward that skips only
+    what nothing needs (the critic's dX outside agent i's own action slot, in the actor loss)."""
+    from bench.bench_update import batch_for, update_flops
+
+    spec, cfg = SPECS["simple_tag"], ALGOS[algo]
+    batch = batch_for(spec, 32, np.random.default_rng(0))
+    manual, calls = update_flops(spec, cfg, batch, manual=True)
+    auto, auto_calls = update_flops(spec, cfg, batch, manual=False)
+    assert 0 < manual < auto
+    forward = [c[1] for c in calls if c[0] is torch.ops.aten.baddbmm.default]
+    assert forward == [c[1] for c in auto_calls if c[0] is torch.ops.aten.baddbmm.default]
