@@ -1,6 +1,11 @@
 """Marks every test of a module that starts processes (subprocesses, clusters, network namespaces) as
 `processes`, so `make test-fast` (`pytest -m "not processes and not slow"`) runs the rest in about a minute.
-`make test` runs everything; the mark only selects."""
+`make test` runs everything; the mark only selects.
+
+In-process torch runs on one thread, as every service and `ecl train` do (train.torch_threads: 1). torch's
+default on this 2-core machine is 2 threads, and its worker threads spin at every op boundary: with another
+process on the second core, a batch-32 update measured 37x slower (200 ms vs 5.4 ms, 2026-12-17). Tests that
+measure more threads set them themselves."""
 
 from __future__ import annotations
 
@@ -8,6 +13,9 @@ import re
 from pathlib import Path
 
 import pytest
+import torch
+
+torch.set_num_threads(1)
 
 SPAWNS = re.compile(r"^\s*(import subprocess|from subprocess |from tests\.(cluster_util|netns_util) |"
                     r"import tests\.(cluster_util|netns_util))", re.M)

@@ -221,6 +221,7 @@ def test_bootstrap_interval_is_the_shift_for_constant_groups_and_near_normal_the
     assert math.isnan(ablation.welch_p(np.array([1.0]), b)) and math.isnan(ablation.welch_p(np.ones(3), np.ones(3)))
 
 
+@pytest.mark.slow  # in `make test`, not `make test-fast` (it takes seconds)
 def test_report_writes_the_ablation_table_and_a_sentence_per_component(hand_made: Path, tmp_path: Path) -> None:
     out = tmp_path / "report"
     readme = build_report(hand_made, out, crossplay_episodes=0).read_text()

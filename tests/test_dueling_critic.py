@@ -143,6 +143,7 @@ def test_network_refuses_an_unknown_form() -> None:
         StackedCritic(SPEC, hidden=8, n_critics=1, dueling=True, dueling_input="state")
 
 
+@pytest.mark.slow  # in `make test`, not `make test-fast` (it takes seconds)
 def test_every_form_trains_on_a_fixed_batch() -> None:
     """Each form can fit: 200 critic steps on one batch cut its TD loss by at least 5x."""
     from dataclasses import replace

@@ -27,6 +27,7 @@ def _close(a: torch.nn.Module, b: torch.nn.Module, atol: float) -> float:
     return worst
 
 
+@pytest.mark.slow  # in `make test`, not `make test-fast` (it takes seconds)
 @pytest.mark.parametrize("algo", [MADDPG, ECL_NOISY], ids=["maddpg", "ecl_mad3pg_dueling"])
 def test_seed_k_in_a_population_of_3_matches_seed_k_alone_after_500_updates(algo: AlgoConfig) -> None:
     torch.set_num_threads(1)

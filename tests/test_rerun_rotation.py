@@ -28,6 +28,7 @@ def _close(rec) -> None:
     rec.disconnect()
 
 
+@pytest.mark.slow  # in `make test`, not `make test-fast` (it takes seconds)
 def test_recording_rotates_into_numbered_files_that_read_back(tmp_path: Path) -> None:
     first = tmp_path / "learner.rrd"
     rec = open_recording(first, "run-a", ("a0",), ("red",), max_mb=64 * KIB, max_files=50)
@@ -73,6 +74,7 @@ def test_recording_stops_at_the_last_file_with_a_warning(tmp_path: Path, caplog:
     assert sum(f.stat().st_size for f in files) < 2 * 2 * 32 * 1024  # the cap, plus what one check lets past
 
 
+@pytest.mark.slow  # in `make test`, not `make test-fast` (it takes seconds)
 def test_unbounded_when_zero_and_limits_come_from_the_config(tmp_path: Path) -> None:
     rec = open_recording(tmp_path / "train.rrd", "run-c", max_mb=0.0)
     _fill(rec, range(2000))

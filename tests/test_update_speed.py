@@ -75,6 +75,7 @@ def _train(compiled: bool, cfg, steps: int) -> tuple[dict, np.ndarray, list[torc
         losses.set_compile(False)
 
 
+@pytest.mark.slow  # in `make test`, not `make test-fast` (it takes seconds)
 def test_compiled_and_eager_updates_give_the_same_numbers() -> None:
     torch.set_num_threads(1)
     cfg = replace(ECL, target_noise=0.2)

@@ -23,6 +23,8 @@ from common.envs.vecmpe import VecMPE, WorldParams
 from common.envs.vecmpe import simple_adversary_v3 as vec_adversary
 from common.envs.vecmpe import simple_tag_v3 as vec_tag
 
+pytestmark = pytest.mark.slow  # seconds per test: in `make test`, not `make test-fast`
+
 EPISODES, STEPS, TOL = 128, 25, 1e-5
 ENVS = {"simple_tag": (simple_tag_v3, vec_tag), "simple_adversary": (simple_adversary_v3, vec_adversary)}
 
