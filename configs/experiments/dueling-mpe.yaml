@@ -14,7 +14,8 @@
 # measured on 2026-12-17 (a host ~2.3x slower on Python-bound work than the one of 2026-12-16's benchmarks: mpe2
 # simple_tag 1021 vs 2571 random steps/s; two jobs at a time, the machine shared with tests for part of it):
 # MATD3 and the max / mean forms 11-13 min on simple_tag and 7-10 min on simple_adversary; the joint form 38
-# and 18 min; ECL-MAD3PG with the joint form 26 min on simple_adversary. The first 40 runs took 66 min. The variants of each env differ from MATD3 only in
+# and 18 min; ECL-MAD3PG with the joint form 26 min on simple_adversary and 55 min on simple_tag (as configured:
+# 22 min). The first 40 runs took 66 min, the last two jobs 55 min side by side. The variants of each env differ from MATD3 only in
 # the keys of their component (tests/test_ablation.py checks ablation-mpe's the same way).
 # Disk: a checkpoint holds the replay's written rows (simple_tag ~0.6 kB per row: 100k rows ~ 60 MB per member).
 name: dueling-mpe
