@@ -17,14 +17,18 @@ one-hot, as `hard − soft + soft`; backward: the softmax's). The critic is froz
 with the dueling head on (s, a_−i) that is the advantage vector itself (the trunk never sees ã_i); with a plain
 critic it is dh_1 W_1[agent i's action rows]ᵀ, the first layer's dX for those A columns only.
 
-The joint-input dueling form (Fig. 6b, every own alternative through the trunk) is left to autograd
-(`supported`). `tests/test_gradients.py` checks every supported configuration against autograd.
-`set_enabled(False)` (or ECL_AUTOGRAD=1) makes the learner use autograd everywhere.
+The joint-input dueling form (Fig. 6b) puts every own alternative k through the trunk: its dQ flows to the
+taken row (dV, dA) and to the alternative `max` picks (−dQ), and in the actor loss ã_i reaches the taken row
+and, for factored actions, the alternatives that change another field (alternative k reads ã_i ⊙ keep_k).
+`tests/test_gradients.py` checks every configuration against autograd. The learner uses them for every form
+but the joint-input one (`supported`: there they measured no faster); `set_enabled(False)` (or ECL_AUTOGRAD=1)
+makes it use autograd everywhere.
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 
 import torch
 
@@ -43,7 +47,9 @@ def set_enabled(on: bool) -> None:
 
 
 def supported(critic: StackedCritic) -> bool:
-    """Whether this critic's losses have hand-written gradients here (all but the joint-input dueling form)."""
+    """Whether the learner uses the hand-written gradients for this critic: every form but the joint-input
+    dueling one, whose update is matmul-bound (K+1 rows per sample through the trunk), so that they measured
+    0.92x autograd's at batch 64 and 1.04x at 256 (2026-12-17); its gradients here are tested all the same."""
     return _enabled and not (critic.dueling and critic.dueling_input == "joint")
 
 
@@ -96,20 +102,47 @@ def _agg_grad(critic: StackedCritic, adv: torch.Tensor) -> torch.Tensor:
     return torch.cat([torch.zeros_like(p).scatter_(-1, p.max(-1).indices.unsqueeze(-1), 1.0) for p in parts], -1)
 
 
-def _critic_input(critic: StackedCritic, state: torch.Tensor, joint_act: torch.Tensor) -> torch.Tensor:
-    """The stack's input [S*n, B, D] for state [S, B, D], joint_act [S, n, B, nA], exactly as the critic builds it."""
+def _critic_input(critic: StackedCritic, state: torch.Tensor, joint_act: torch.Tensor) -> tuple[torch.Tensor, int]:
+    """The stack's input [S*n, rows, D] for state [S, B, D], joint_act [S, n, B, nA], exactly as the critic
+    builds it, and the rows per sample: 1, or K+1 for the joint-input form (the taken action, then own ← k)."""
     s, n, batch = state.shape[0], critic.spec.n_agents, state.shape[1]
     states = state.unsqueeze(1).expand(-1, n, -1, -1)
+    if critic.dueling and critic.dueling_input == "joint":
+        alts = critic._alternatives(joint_act, critic.own_action(joint_act), critic.place)  # [S, n, K+1, B, nA]
+        k1 = alts.shape[2]
+        x = torch.cat([states.unsqueeze(2).expand(-1, -1, k1, -1, -1), alts], -1)
+        return x.view(s * n, k1 * batch, -1), k1
     act = joint_act * critic.others_mask.unsqueeze(1) if critic.dueling else joint_act
-    return torch.cat([states, act], -1).view(s * n, batch, -1)
+    return torch.cat([states, act], -1).view(s * n, batch, -1), 1
 
 
-def _q_from_out(critic: StackedCritic, out: torch.Tensor, own: torch.Tensor) -> torch.Tensor:
-    """The stack's output [G, B, 1 or 1+A] -> Q [G, B] (dueling: V + A(a_i) − agg A)."""
+def _q_and_dout(critic: StackedCritic, out: torch.Tensor, own: torch.Tensor | None, k1: int,
+                dq_of: Callable[[torch.Tensor], torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+    """Q [G, B] from the stack's output, and d(loss)/d(output) given `dq_of(Q) -> dQ [G, B]`.
+
+    plain: Q = out. others: out [G, B, 1+A] = (V | A per own alternative), Q = V + A(a_i) − agg A.
+    joint: out [G, (K+1)·B, 2] = (V | A) at the taken action then at each alternative, Q = V + A − agg_k A(k)."""
     if not critic.dueling:
-        return out.squeeze(-1)
-    value, adv, baseline = critic._assemble_others(out, own)
-    return value + adv - baseline
+        q = out.squeeze(-1)
+        return q, dq_of(q).unsqueeze(-1)
+    if critic.dueling_input == "others":
+        value, adv, baseline = critic._assemble_others(out, own)
+        q = value + adv - baseline
+        dq = dq_of(q).unsqueeze(-1)
+        return q, torch.cat([dq, dq * (own - _agg_grad(critic, out[..., 1:]))], -1)
+    g, batch = out.shape[0], out.shape[1] // k1
+    out4 = out.view(g, k1, batch, 2)
+    value, adv, baseline = critic._assemble_joint(out4)
+    q = value + adv - baseline
+    dq = dq_of(q)
+    alt = out4[:, 1:, :, 1]  # [G, K, B]
+    if critic.dueling_form == "max":
+        dagg = torch.zeros_like(alt).scatter_(1, alt.max(1).indices.unsqueeze(1), 1.0)
+    else:
+        dagg = torch.full_like(alt, 1.0 / alt.shape[1])
+    taken = torch.stack([dq, dq], -1).unsqueeze(1)  # [G, 1, B, 2]
+    alts = torch.stack([torch.zeros_like(alt), -dq.unsqueeze(1) * dagg], -1)  # [G, K, B, 2]
+    return q, torch.cat([taken, alts], 1).view(g, k1 * batch, 2)
 
 
 @torch.no_grad()
@@ -123,21 +156,23 @@ def critic_loss_grads(critic: StackedCritic, target_actor: StackedActor, target_
     s, batch, n = obs.shape[:3]
     c = critic.n_critics
     joint_act = joint.unsqueeze(1).expand(-1, n, -1, -1)
-    x = critic._tile(_critic_input(critic, obs.flatten(-2), joint_act), c)
+    x, k1 = _critic_input(critic, obs.flatten(-2), joint_act)
     layers = _layers(critic)
-    acts = _forward(layers, x, None)
-    out = acts[-1]
-    own = critic._tile(critic.own_action(joint_act).reshape(s * n, batch, -1), c) if critic.dueling else None
-    q = _q_from_out(critic, out, own).view(c, s, n, batch)
-    td = y.unsqueeze(0) - q
+    acts = _forward(layers, critic._tile(x, c), None)
+    own = None
+    if critic.dueling and critic.dueling_input == "others":
+        own = critic._tile(critic.own_action(joint_act).reshape(s * n, batch, -1), c)
     w = weights.unsqueeze(1)
+    cache: dict[str, torch.Tensor] = {}
+
+    def dq_of(q: torch.Tensor) -> torch.Tensor:  # dL/dQ = −2 w (y − Q) / B, keeping δ for the loss
+        td = cache["td"] = y.unsqueeze(0) - q.view(c, s, n, batch)
+        return (td * w).mul_(-2.0 / batch).reshape(c * s * n, batch)
+
+    q, dout = _q_and_dout(critic, acts[-1], own, k1, dq_of)
+    td = cache["td"]
     per_seed = (w * td.pow(2)).mean(-1).sum(dim=(0, 2))
-    dq = (td * w).mul_(-2.0 / batch).reshape(c * s * n, batch, 1)
-    if critic.dueling:
-        adv = out[..., 1:]
-        dout = torch.cat([dq, dq * (own - _agg_grad(critic, adv))], -1)
-    else:
-        dout = dq
+    q = q.view(c, s, n, batch)
     grads, _ = _backward(layers, acts, dout, weights=True, input_grad=False)
     return grads, (per_seed, td.abs().mean(dim=(0, 2)), q[0].mean(dim=(1, 2)), y.mean(dim=(1, 2)))
 
@@ -189,21 +224,27 @@ def actor_loss_grads(actor: StackedActor, critic: StackedCritic, spec: EnvSpec, 
     joint_act = policy_joint_actions(critic, base, fresh.view(s, n, batch, a))  # [S, n, B, nA]
     upto = s * n if critic.n_critics > 1 else None
     critic_layers = _layers(critic)
-    cacts = _forward(critic_layers, _critic_input(critic, obs.flatten(-2), joint_act), upto)
-    out = cacts[-1]
-    own = critic.own_action(joint_act).reshape(s * n, batch, -1) if critic.dueling else None
-    q = _q_from_out(critic, out, own).view(s, n, batch)
+    x, k1 = _critic_input(critic, obs.flatten(-2), joint_act)
+    cacts = _forward(critic_layers, x, upto)
+    others = critic.dueling and critic.dueling_input == "others"
+    own = critic.own_action(joint_act).reshape(s * n, batch, -1) if others else None
     w = weights if cfg.actor_uses_is_weights else torch.ones_like(weights)
+    dq = (w.unsqueeze(1) * (-1.0 / batch)).expand(s, n, batch).reshape(s * n, batch)
+    q, dout = _q_and_dout(critic, cacts[-1], own, k1, lambda _: dq)
+    q = q.view(s, n, batch)
     pg = -(w.unsqueeze(1) * q).mean(-1).sum(-1)
     reg = cfg.logit_reg * logits.view(s, n, batch, -1).pow(2).mean(dim=(2, 3)).sum(-1)
-    dq = (w.unsqueeze(1) * (-1.0 / batch)).expand(s, n, batch).reshape(s * n, batch, 1)
-    if critic.dueling:
-        dfresh = dq * out[..., 1:]  # Q's only dependence on ã_i is A(ã_i) = Σ_k A_k ã_i,k
-    else:
-        _, d1 = _backward(critic_layers[1:], cacts[1:], dq, weights=False, input_grad=True, upto=upto)
-        w1 = critic_layers[0].weight
+    if others:
+        dfresh = dout[..., :1] * cacts[-1][..., 1:]  # Q's only dependence on ã_i is A(ã_i) = Σ_k A_k ã_i,k
+    else:  # ã_i is in the trunk's input: dX of the first layer, for agent i's own action columns only
+        _, d1 = _backward(critic_layers[1:], cacts[1:], dout, weights=False, input_grad=True, upto=upto)
         dh1 = torch.ops.aten.threshold_backward(d1, cacts[1], 0)
-        dfresh = torch.bmm(dh1, _own_rows(critic, w1, s).transpose(1, 2))
+        dx = torch.bmm(dh1, _own_rows(critic, critic_layers[0].weight, s).transpose(1, 2))  # [S*n, rows, A]
+        if k1 == 1:
+            dfresh = dx
+        else:  # the taken row reads ã_i; alternative k reads ã_i ⊙ keep_k + put_k
+            dx = dx.view(s * n, k1, batch, a)
+            dfresh = dx[:, 0] + (dx[:, 1:] * critic.alt_keep[:, None, :]).sum(1)
     dlogits = _softmax_st_backward(dfresh, softs, spec, cfg.gumbel_tau)
     dlogits = dlogits + logits * (2.0 * cfg.logit_reg / (batch * a))
     grads, _ = _backward(layers, acts, dlogits, weights=True, input_grad=False)

@@ -2,7 +2,8 @@
 
 Each check builds a learner (or a population), computes one loss's gradient both ways on the same batch and
 the same random draws, and compares parameter by parameter; then it trains a few updates each way and compares
-the networks. Configurations: the four algorithms' critics (plain, twin, dueling max and mean), target noise,
+the networks. Configurations: the four algorithms' critics (plain, twin, dueling max and mean, on (s, a₋ᵢ) and on the
+joint action with every own alternative), target noise,
 IS weights in the actor loss, single-field MPE actions and MACCSP's factored actions, one seed and three.
 """
 
@@ -28,6 +29,9 @@ ALGOS = {
     "ecl_max": AlgoConfig(name="ecl_mad3pg", hidden=24),
     "ecl_mean": AlgoConfig(name="ecl_mad3pg", dueling_form="mean", actor_uses_is_weights=True, hidden=24,
                            logit_reg=0.05, gumbel_tau=0.7),
+    "ecl_joint_max": AlgoConfig(name="ecl_mad3pg", dueling_input="joint", hidden=24),
+    "ecl_joint_mean": AlgoConfig(name="ecl_mad3pg", dueling_input="joint", dueling_form="mean", hidden=24,
+                                 actor_uses_is_weights=True),
 }
 
 
@@ -134,11 +138,10 @@ def test_training_with_handwritten_gradients_matches_autograd(algo: str, seeds: 
     assert np.allclose(np.asarray(pa), np.asarray(pm), rtol=1e-4, atol=1e-5)
 
 
-def test_the_joint_input_dueling_form_is_left_to_autograd_and_still_learns() -> None:
-    spec, cfg = SPECS["simple_tag"], replace(ALGOS["ecl_max"], dueling_input="joint")
+def test_the_learner_leaves_the_joint_input_form_to_autograd_and_it_still_learns() -> None:
+    spec, cfg = SPECS["simple_tag"], ALGOS["ecl_joint_max"]
     state = make_learner(spec, cfg, 0)
     assert not gradients.supported(state.critic)
-    assert gradients.supported(make_learner(spec, ALGOS["ecl_max"], 0).critic)
     before = state.flat["critic"].data.clone()
     update(state, _batch(spec, 16, 0))
     assert not torch.equal(before, state.flat["critic"].data)
@@ -154,7 +157,7 @@ def test_switching_the_handwritten_gradients_off_uses_autograd_everywhere() -> N
     assert gradients.supported(critic)
 
 
-@pytest.mark.parametrize("algo", list(ALGOS))
+@pytest.mark.parametrize("algo", [k for k in ALGOS if "joint" not in k])  # the learner runs these by hand
 def test_the_handwritten_backward_does_no_more_matmul_work_than_autograd(algo: str) -> None:
     """bench_update's FLOP count of both formulations: the same forward layers, and a backward that skips only
     what nothing needs (the critic's dX outside agent i's own action slot, in the actor loss)."""
