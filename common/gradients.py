@@ -102,18 +102,47 @@ def _agg_grad(critic: StackedCritic, adv: torch.Tensor) -> torch.Tensor:
     return torch.cat([torch.zeros_like(p).scatter_(-1, p.max(-1).indices.unsqueeze(-1), 1.0) for p in parts], -1)
 
 
-def _critic_input(critic: StackedCritic, state: torch.Tensor, joint_act: torch.Tensor) -> tuple[torch.Tensor, int]:
-    """The stack's input [S*n, rows, D] for state [S, B, D], joint_act [S, n, B, nA], exactly as the critic
-    builds it, and the rows per sample: 1, or K+1 for the joint-input form (the taken action, then own ← k)."""
+def _critic_input(critic: StackedCritic, state: torch.Tensor,
+                  joint_act: torch.Tensor) -> tuple[torch.Tensor, int, torch.Tensor | None]:
+    """The stack's input [S*n, B, D] for state [S, B, D], joint_act [S, n, B, nA], exactly as the critic builds
+    it; the rows per sample (1, or K+1 for the joint-input form); and for that form the own actions of the
+    K+1 rows [S*n, (K+1)·B, A], the input being (s, a) with the own slot zeroed (StackedCritic.joint_first_layer)."""
     s, n, batch = state.shape[0], critic.spec.n_agents, state.shape[1]
     states = state.unsqueeze(1).expand(-1, n, -1, -1)
-    if critic.dueling and critic.dueling_input == "joint":
-        alts = critic._alternatives(joint_act, critic.own_action(joint_act), critic.place)  # [S, n, K+1, B, nA]
-        k1 = alts.shape[2]
-        x = torch.cat([states.unsqueeze(2).expand(-1, -1, k1, -1, -1), alts], -1)
-        return x.view(s * n, k1 * batch, -1), k1
     act = joint_act * critic.others_mask.unsqueeze(1) if critic.dueling else joint_act
-    return torch.cat([states, act], -1).view(s * n, batch, -1), 1
+    x = torch.cat([states, act], -1).view(s * n, batch, -1)
+    if critic.dueling and critic.dueling_input == "joint":
+        own = critic.own_alternatives(critic.own_action(joint_act)).reshape(s * n, -1, critic.spec.action_dim)
+        return x, own.shape[1] // batch, own
+    return x, 1, None
+
+
+def _critic_forward(critic: StackedCritic, x: torch.Tensor, own: torch.Tensor | None, seeds: int,
+                    upto: int | None) -> list[torch.Tensor]:
+    """Activations [x, h_1, ..., out] of the critic's stack; for the joint form h_1 has K+1 rows per sample."""
+    layers = _layers(critic)
+    if own is None:
+        return _forward(layers, x, upto)
+    h1 = critic.joint_first_layer(x, own, seeds, upto)
+    return [x] + _forward(layers[1:], torch.relu(h1.view(h1.shape[0], -1, h1.shape[-1])), upto)
+
+
+def _critic_weight_grads(critic: StackedCritic, acts: list[torch.Tensor], own: torch.Tensor | None,
+                         dout: torch.Tensor, seeds: int) -> list[torch.Tensor]:
+    """The critic's parameter gradients (in parameter order) from d(loss)/d(output)."""
+    layers = _layers(critic)
+    if own is None:
+        return _backward(layers, acts, dout, weights=True, input_grad=False)[0]
+    rest, d1 = _backward(layers[1:], acts[1:], dout, weights=True, input_grad=True)
+    dh1 = torch.ops.aten.threshold_backward(d1, acts[1], 0)  # [G, (K+1)·B, H]
+    g, batch = acts[0].shape[0], acts[0].shape[1]
+    dw1 = torch.bmm(acts[0].transpose(1, 2), dh1.view(g, -1, batch, dh1.shape[-1]).sum(1))
+    n, a, o = critic.spec.n_agents, critic.spec.action_dim, critic.spec.max_obs_dim
+    rows = n * o + torch.arange(n, device=dw1.device).unsqueeze(1) * a + torch.arange(a, device=dw1.device)
+    per = dw1.view(g // n, n, dw1.shape[1], dw1.shape[2])
+    agents = torch.arange(n, device=dw1.device).unsqueeze(1)
+    per[:, agents, rows] += torch.bmm(own.transpose(1, 2), dh1).view(g // n, n, a, dh1.shape[-1])
+    return [dw1, _bias_grad(dh1)] + rest
 
 
 def _q_and_dout(critic: StackedCritic, out: torch.Tensor, own: torch.Tensor | None, k1: int,
@@ -156,9 +185,9 @@ def critic_loss_grads(critic: StackedCritic, target_actor: StackedActor, target_
     s, batch, n = obs.shape[:3]
     c = critic.n_critics
     joint_act = joint.unsqueeze(1).expand(-1, n, -1, -1)
-    x, k1 = _critic_input(critic, obs.flatten(-2), joint_act)
-    layers = _layers(critic)
-    acts = _forward(layers, critic._tile(x, c), None)
+    x, k1, own_rows = _critic_input(critic, obs.flatten(-2), joint_act)
+    own_rows = None if own_rows is None else critic._tile(own_rows, c)
+    acts = _critic_forward(critic, critic._tile(x, c), own_rows, s, None)
     own = None
     if critic.dueling and critic.dueling_input == "others":
         own = critic._tile(critic.own_action(joint_act).reshape(s * n, batch, -1), c)
@@ -173,7 +202,7 @@ def critic_loss_grads(critic: StackedCritic, target_actor: StackedActor, target_
     td = cache["td"]
     per_seed = (w * td.pow(2)).mean(-1).sum(dim=(0, 2))
     q = q.view(c, s, n, batch)
-    grads, _ = _backward(layers, acts, dout, weights=True, input_grad=False)
+    grads = _critic_weight_grads(critic, acts, own_rows, dout, s)
     return grads, (per_seed, td.abs().mean(dim=(0, 2)), q[0].mean(dim=(1, 2)), y.mean(dim=(1, 2)))
 
 
@@ -200,15 +229,6 @@ def _softmax_st_backward(dfresh: torch.Tensor, softs: list[torch.Tensor], spec: 
     return (out[0] if len(out) == 1 else torch.cat(out, -1)) / tau
 
 
-def _own_rows(critic: StackedCritic, w1: torch.Tensor, seeds: int) -> torch.Tensor:
-    """First-layer weight rows that read agent i's own action, for critic 1 of every (seed, agent): [S*n, A, H]."""
-    spec = critic.spec
-    n, a, o = spec.n_agents, spec.action_dim, spec.max_obs_dim
-    rows = n * o + torch.arange(n, device=w1.device).unsqueeze(1) * a + torch.arange(a, device=w1.device)
-    per = w1[: seeds * n].view(seeds, n, w1.shape[1], w1.shape[2])
-    return per[:, torch.arange(n, device=w1.device).unsqueeze(1), rows].view(seeds * n, a, w1.shape[2])
-
-
 @torch.no_grad()
 def actor_loss_grads(actor: StackedActor, critic: StackedCritic, spec: EnvSpec, cfg: AlgoConfig,
                      obs: torch.Tensor, base: torch.Tensor, weights: torch.Tensor,
@@ -224,8 +244,8 @@ def actor_loss_grads(actor: StackedActor, critic: StackedCritic, spec: EnvSpec, 
     joint_act = policy_joint_actions(critic, base, fresh.view(s, n, batch, a))  # [S, n, B, nA]
     upto = s * n if critic.n_critics > 1 else None
     critic_layers = _layers(critic)
-    x, k1 = _critic_input(critic, obs.flatten(-2), joint_act)
-    cacts = _forward(critic_layers, x, upto)
+    x, k1, own_rows = _critic_input(critic, obs.flatten(-2), joint_act)
+    cacts = _critic_forward(critic, x, own_rows, s, upto)
     others = critic.dueling and critic.dueling_input == "others"
     own = critic.own_action(joint_act).reshape(s * n, batch, -1) if others else None
     w = weights if cfg.actor_uses_is_weights else torch.ones_like(weights)
@@ -239,7 +259,7 @@ def actor_loss_grads(actor: StackedActor, critic: StackedCritic, spec: EnvSpec, 
     else:  # ã_i is in the trunk's input: dX of the first layer, for agent i's own action columns only
         _, d1 = _backward(critic_layers[1:], cacts[1:], dout, weights=False, input_grad=True, upto=upto)
         dh1 = torch.ops.aten.threshold_backward(d1, cacts[1], 0)
-        dx = torch.bmm(dh1, _own_rows(critic, critic_layers[0].weight, s).transpose(1, 2))  # [S*n, rows, A]
+        dx = torch.bmm(dh1, critic.own_rows(critic_layers[0].weight, s, upto).transpose(1, 2))  # [S*n, rows, A]
         if k1 == 1:
             dfresh = dx
         else:  # the taken row reads ã_i; alternative k reads ã_i ⊙ keep_k + put_k

@@ -182,12 +182,42 @@ class StackedCritic(nn.Module):
             own = self.own_action(joint_act).reshape(s * n, batch, -1)
             parts = self._assemble_others(out, self._tile(own, c))
         else:
-            alts = self._alternatives(joint_act, self.own_action(joint_act), self.place)  # [S, n, K+1, B, nA]
-            k1 = alts.shape[2]
-            x = torch.cat([states.unsqueeze(2).expand(-1, -1, k1, -1, -1), alts], -1).view(s * n, k1 * batch, -1)
-            out = self.heads(torch.relu(self.trunk(self._tile(x, c), upto)), upto)
+            base = torch.cat([states, joint_act * self.others_mask.unsqueeze(1)], -1).view(s * n, batch, -1)
+            own = self.own_alternatives(self.own_action(joint_act)).reshape(s * n, -1, self.spec.action_dim)
+            k1 = own.shape[1] // batch
+            h1 = self.joint_first_layer(self._tile(base, c), self._tile(own, c), s, upto)
+            h = h1.view(c * s * n, k1 * batch, -1)
+            for layer in self.trunk.layers[1:]:
+                h = layer(torch.relu(h), upto)
+            out = self.heads(torch.relu(h), upto)
             parts = self._assemble_joint(out.view(c * s * n, k1, batch, 2))
         return tuple(p.view(c, s, n, batch) for p in parts)
+
+    def own_alternatives(self, own: torch.Tensor) -> torch.Tensor:
+        """own one-hots [..., B, A] -> [..., K+1, B, A]: the taken own action, then own ← each alternative k."""
+        alt_own = own.unsqueeze(-3) * self.alt_keep[:, None, :] + self.alt_put[:, None, :]
+        return torch.cat([own.unsqueeze(-3), alt_own], -3)
+
+    def own_rows(self, weight: torch.Tensor, seeds: int, upto: int | None = None) -> torch.Tensor:
+        """The first layer's rows that read agent i's own action, for every (critic, seed, agent) group (or the
+        first `upto` groups): weight [G, D, H] -> [G, A, H]."""
+        n, a, o = self.spec.n_agents, self.spec.action_dim, self.spec.max_obs_dim
+        w = weight if upto is None else weight[:upto]
+        rows = n * o + torch.arange(n, device=w.device).unsqueeze(1) * a + torch.arange(a, device=w.device)
+        per = w.view(w.shape[0] // n, n, w.shape[1], w.shape[2])
+        return per[:, torch.arange(n, device=w.device).unsqueeze(1), rows].reshape(w.shape[0], a, w.shape[2])
+
+    def joint_first_layer(self, base: torch.Tensor, own: torch.Tensor, seeds: int,
+                          upto: int | None) -> torch.Tensor:
+        """The joint form's first trunk layer, pre-activation, for the taken action and every own alternative:
+        base [G, B, D] is (s, a) with agent i's own slot zeroed, own [G, (K+1)·B, A] the own actions. The
+        others' part is the same for all K+1 rows, so it is computed once: (base W + b) + own W_own, with W_own
+        the rows that read agent i's action -> [G, K+1, B, H] (mathematically the layer on each full row)."""
+        layer = self.trunk.layers[0]
+        shared = layer(base, upto)  # [G, B, H]
+        per_own = torch.bmm(own, self.own_rows(layer.weight, seeds, upto))  # [G, (K+1)·B, H]
+        g, batch = shared.shape[0], shared.shape[1]
+        return shared.unsqueeze(1) + per_own.view(g, -1, batch, shared.shape[2])
 
     def forward_member(self, c: int, i: int, state: torch.Tensor, joint_i: torch.Tensor) -> torch.Tensor:
         """Critic c of agent i alone (the per-agent-loop baseline): state [B, S], joint_i [B, n*A] -> [B]."""
@@ -222,8 +252,7 @@ class StackedCritic(nn.Module):
 
     def _alternatives(self, joint_act: torch.Tensor, own: torch.Tensor, place: torch.Tensor) -> torch.Tensor:
         """[..., m, B, nA] joint actions -> [..., m, K+1, B, nA]: the taken one, then own action ← each k."""
-        alt_own = own.unsqueeze(-3) * self.alt_keep[:, None, :] + self.alt_put[:, None, :]  # [..., m, K, B, A]
-        all_own = torch.cat([own.unsqueeze(-3), alt_own], -3)
+        all_own = self.own_alternatives(own)  # [..., m, K+1, B, A]
         others = (joint_act - torch.einsum("...mba,maj->...mbj", own, place)).unsqueeze(-3)
         return others + torch.einsum("...mkba,maj->...mkbj", all_own, place)
 
