@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 from bench.host import calibrate
+from common.memory import retain_freed_memory
 
 BENCHES = ("bench_learner", "bench_update", "bench_replay", "bench_maccsp_env", "bench_vecmpe", "bench_cluster",
            "bench_population", "bench_agilerl")
@@ -23,6 +24,7 @@ OUT = Path(__file__).resolve().parent / "results"
 
 def main(argv: list[str]) -> int:
     quick = "--quick" in argv
+    retain_freed_memory()  # as every `ecl` process does (common/memory.py)
     only = [a for a in argv if not a.startswith("--")] or list(BENCHES)
     OUT.mkdir(exist_ok=True)
     failed = 0

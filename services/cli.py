@@ -20,6 +20,7 @@ import sys
 from pathlib import Path
 
 from common.config import ConfigError, RunConfig, from_dict, load_config
+from common.memory import retain_freed_memory
 
 
 def _population_configs(args: argparse.Namespace) -> tuple[list[RunConfig], list[Path], list[Path]] | str:
@@ -243,6 +244,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    retain_freed_memory()  # every ecl process: freed tensors are reused without page faults (common/memory.py)
     if argv[:1] == ["eval"]:  # its own parser: argparse's REMAINDER drops options after a subcommand
         return _eval(argparse.Namespace(rest=argv[1:]))
     args = build_parser().parse_args(argv)

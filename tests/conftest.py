@@ -15,7 +15,10 @@ from pathlib import Path
 import pytest
 import torch
 
+from common.memory import retain_freed_memory  # noqa: E402 - after torch, as in every ecl process
+
 torch.set_num_threads(1)
+retain_freed_memory()
 
 SPAWNS = re.compile(r"^\s*(import subprocess|from subprocess |from tests\.(cluster_util|netns_util) |"
                     r"import tests\.(cluster_util|netns_util))", re.M)
