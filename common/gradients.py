@@ -49,7 +49,7 @@ def set_enabled(on: bool) -> None:
 def supported(critic: StackedCritic) -> bool:
     """Whether the learner uses the hand-written gradients for this critic: every form but the joint-input
     dueling one, whose update is matmul-bound (K+1 rows per sample through the trunk), so that they measured
-    0.92x autograd's at batch 64 and 1.04x at 256 (2026-12-17); its gradients here are tested all the same."""
+    0.91-1.03x autograd's at batch 64 and 256 (2026-12-17); its gradients here are tested all the same."""
     return _enabled and not (critic.dueling and critic.dueling_input == "joint")
 
 
