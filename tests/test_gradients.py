@@ -9,6 +9,7 @@ IS weights in the actor loss, single-field MPE actions and MACCSP's factored act
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import replace
 
 import numpy as np
@@ -67,6 +68,9 @@ def _close(manual: list[torch.Tensor], auto: list[torch.Tensor]) -> None:
         assert (m - a).abs().max().item() <= 1e-5 * scale + 1e-7, (m - a).abs().max().item()
 
 
+CASES = list(itertools.product(ALGOS, SPECS, (1, 3)))  # every algorithm x action layout x population size
+
+
 def _population(spec: EnvSpec, cfg: AlgoConfig, seeds: int):
     if seeds == 1:
         return make_learner(spec, cfg, 3), _batch(spec, 32, 0).lifted()
@@ -74,9 +78,7 @@ def _population(spec: EnvSpec, cfg: AlgoConfig, seeds: int):
     return pop, stack_batches([_batch(spec, 32, k) for k in range(seeds)])
 
 
-@pytest.mark.parametrize("seeds", [1, 3])
-@pytest.mark.parametrize("env", list(SPECS))
-@pytest.mark.parametrize("algo", list(ALGOS))
+@pytest.mark.parametrize("algo,env,seeds", CASES)
 def test_critic_gradient_is_autograds(algo: str, env: str, seeds: int) -> None:
     spec, cfg = SPECS[env], ALGOS[algo]
     state, b = _population(spec, cfg, seeds)
@@ -91,9 +93,7 @@ def test_critic_gradient_is_autograds(algo: str, env: str, seeds: int) -> None:
         assert torch.allclose(m, a.detach(), rtol=1e-5, atol=1e-7)
 
 
-@pytest.mark.parametrize("seeds", [1, 3])
-@pytest.mark.parametrize("env", list(SPECS))
-@pytest.mark.parametrize("algo", list(ALGOS))
+@pytest.mark.parametrize("algo,env,seeds", CASES)
 def test_actor_gradient_is_autograds(algo: str, env: str, seeds: int) -> None:
     spec, cfg = SPECS[env], ALGOS[algo]
     state, b = _population(spec, cfg, seeds)
