@@ -244,6 +244,7 @@ def test_a_verdict_needs_welch_p_below_alpha_as_well_as_the_interval() -> None:
     assert ablation.verdict(0.1, 2.0, True, True, p=float("nan")) == ablation.NO_EFFECT
 
 
+@pytest.mark.slow  # in `make test`, not `make test-fast` (it takes seconds)
 def test_null_comparisons_are_rarely_called_a_win() -> None:
     """Both groups from one distribution, 5 seeds each: the verdict rule stays near its 5% level (the bootstrap
     interval alone called about 11% of these a win)."""

@@ -53,6 +53,7 @@ def _stats(root: Path) -> dict:
     return arms.arm_stats(group(find_runs(root))["simple_adversary"], ["mpe2", "original"], 1.0)
 
 
+@pytest.mark.slow  # in `make test`, not `make test-fast` (it takes seconds)
 def test_a_flipped_winner_is_reported_as_a_different_order(tmp_path: Path) -> None:
     root = _suite(tmp_path, {"matd3_mpe2": 10.0, "maddpg_mpe2": 0.0, "matd3_original": 0.0, "maddpg_original": 10.0})
     s = _stats(root)

@@ -51,6 +51,7 @@ def spec(cfg):
         env.close()
 
 
+@pytest.mark.slow  # in `make test`, not `make test-fast` (it takes seconds)
 def test_chunked_measure_equals_one_measure(cfg, spec, monkeypatch) -> None:
     state = make_learner(spec, cfg.algo, 3)
     policy = Policy(state.actor, spec, cfg.explore, np.random.default_rng(0))

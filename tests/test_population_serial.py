@@ -99,6 +99,7 @@ def test_members_that_end_episodes_apart_wait_for_each_other_at_a_checkpoint(tmp
         assert all(m["counters"]["env_steps"] in {r["step"] for r in rows} for m in metas)  # at its own boundaries
 
 
+@pytest.mark.slow  # in `make test`, not `make test-fast` (it takes seconds)
 def test_resume_takes_the_newest_round_every_member_holds(tmp_path: Path) -> None:
     run([0, 1], tmp_path, VEC, "train.checkpoint_every=100", "train.total_steps=300")
     dirs = [tmp_path / "s0", tmp_path / "s1"]

@@ -218,6 +218,7 @@ def test_a_failed_write_is_carried_into_the_next_segment(tmp_path: Path, monkeyp
     assert same(table.state_dict(), again.state_dict()) == []
 
 
+@pytest.mark.slow  # in `make test`, not `make test-fast` (it takes seconds)
 def test_snapshot_of_a_million_slot_table_blocks_briefly(tmp_path: Path) -> None:
     """The lock is held to cut a segment (a list swap and the ledger) and, every STATE_EVERY_S, to copy the
     sampler state; measured here for a 1M-slot cluster-stratified table (what the cluster test cannot reach)."""

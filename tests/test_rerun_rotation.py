@@ -57,6 +57,7 @@ def read_scalars_file(path: Path) -> np.ndarray:
     return np.asarray(out)
 
 
+@pytest.mark.slow  # in `make test`, not `make test-fast` (it takes seconds)
 def test_recording_stops_at_the_last_file_with_a_warning(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     first = tmp_path / "buffer.rrd"
     rec = open_recording(first, "run-b", max_mb=32 * KIB, max_files=2)

@@ -20,6 +20,7 @@ TINY = ["train.total_steps=400", "replay.samples_per_insert=1.6", "replay.error_
         "replay.capacity=5000"]
 
 
+@pytest.mark.slow  # in `make test`, not `make test-fast` (it takes seconds)
 @pytest.mark.parametrize("algo", ["maddpg", "matd3", "permad3", "ecl_mad3pg"])
 def test_maccsp_trains_with_every_algorithm(algo: str, tmp_path: Path) -> None:
     cfg = load_config(ROOT / f"configs/maccsp/{algo}.yaml", [*TINY, f"runs_dir={tmp_path}"])

@@ -129,6 +129,7 @@ def test_two_dotted_overrides_both_land_in_either_order(first: str) -> None:
         EnvConfig(name="maccsp", kwargs={"backend": "vecmpe"})
 
 
+@pytest.mark.slow  # in `make test`, not `make test-fast` (it takes seconds)
 def test_ecl_train_runs_on_vecmpe_original_and_records_it(tmp_path: Path) -> None:
     sets = [ONE_OVERRIDE, "train.total_steps=1500",
             "train.eval_every=1500", "train.eval_episodes=1", "train.checkpoint_every=1500",
