@@ -117,18 +117,18 @@ def _critic_input(critic: StackedCritic, state: torch.Tensor,
     return x, 1, None
 
 
-def _critic_forward(critic: StackedCritic, x: torch.Tensor, own: torch.Tensor | None, seeds: int,
+def _critic_forward(critic: StackedCritic, x: torch.Tensor, own: torch.Tensor | None,
                     upto: int | None) -> list[torch.Tensor]:
     """Activations [x, h_1, ..., out] of the critic's stack; for the joint form h_1 has K+1 rows per sample."""
     layers = _layers(critic)
     if own is None:
         return _forward(layers, x, upto)
-    h1 = critic.joint_first_layer(x, own, seeds, upto)
+    h1 = critic.joint_first_layer(x, own, upto)
     return [x] + _forward(layers[1:], torch.relu(h1.view(h1.shape[0], -1, h1.shape[-1])), upto)
 
 
 def _critic_weight_grads(critic: StackedCritic, acts: list[torch.Tensor], own: torch.Tensor | None,
-                         dout: torch.Tensor, seeds: int) -> list[torch.Tensor]:
+                         dout: torch.Tensor) -> list[torch.Tensor]:
     """The critic's parameter gradients (in parameter order) from d(loss)/d(output)."""
     layers = _layers(critic)
     if own is None:
@@ -137,10 +137,9 @@ def _critic_weight_grads(critic: StackedCritic, acts: list[torch.Tensor], own: t
     dh1 = torch.ops.aten.threshold_backward(d1, acts[1], 0)  # [G, (K+1)·B, H]
     g, batch = acts[0].shape[0], acts[0].shape[1]
     dw1 = torch.bmm(acts[0].transpose(1, 2), dh1.view(g, -1, batch, dh1.shape[-1]).sum(1))
-    n, a, o = critic.spec.n_agents, critic.spec.action_dim, critic.spec.max_obs_dim
-    rows = n * o + torch.arange(n, device=dw1.device).unsqueeze(1) * a + torch.arange(a, device=dw1.device)
+    n, a = critic.spec.n_agents, critic.spec.action_dim
+    agents, rows = critic.own_row_index(dw1.device)
     per = dw1.view(g // n, n, dw1.shape[1], dw1.shape[2])
-    agents = torch.arange(n, device=dw1.device).unsqueeze(1)
     per[:, agents, rows] += torch.bmm(own.transpose(1, 2), dh1).view(g // n, n, a, dh1.shape[-1])
     return [dw1, _bias_grad(dh1)] + rest
 
@@ -187,7 +186,7 @@ def critic_loss_grads(critic: StackedCritic, target_actor: StackedActor, target_
     joint_act = joint.unsqueeze(1).expand(-1, n, -1, -1)
     x, k1, own_rows = _critic_input(critic, obs.flatten(-2), joint_act)
     own_rows = None if own_rows is None else critic._tile(own_rows, c)
-    acts = _critic_forward(critic, critic._tile(x, c), own_rows, s, None)
+    acts = _critic_forward(critic, critic._tile(x, c), own_rows, None)
     own = None
     if critic.dueling and critic.dueling_input == "others":
         own = critic._tile(critic.own_action(joint_act).reshape(s * n, batch, -1), c)
@@ -202,7 +201,7 @@ def critic_loss_grads(critic: StackedCritic, target_actor: StackedActor, target_
     td = cache["td"]
     per_seed = (w * td.pow(2)).mean(-1).sum(dim=(0, 2))
     q = q.view(c, s, n, batch)
-    grads = _critic_weight_grads(critic, acts, own_rows, dout, s)
+    grads = _critic_weight_grads(critic, acts, own_rows, dout)
     return grads, (per_seed, td.abs().mean(dim=(0, 2)), q[0].mean(dim=(1, 2)), y.mean(dim=(1, 2)))
 
 
@@ -245,21 +244,24 @@ def actor_loss_grads(actor: StackedActor, critic: StackedCritic, spec: EnvSpec, 
     upto = s * n if critic.n_critics > 1 else None
     critic_layers = _layers(critic)
     x, k1, own_rows = _critic_input(critic, obs.flatten(-2), joint_act)
-    cacts = _critic_forward(critic, x, own_rows, s, upto)
+    cacts = _critic_forward(critic, x, own_rows, upto)
     others = critic.dueling and critic.dueling_input == "others"
     own = critic.own_action(joint_act).reshape(s * n, batch, -1) if others else None
     w = weights if cfg.actor_uses_is_weights else torch.ones_like(weights)
     dq = (w.unsqueeze(1) * (-1.0 / batch)).expand(s, n, batch).reshape(s * n, batch)
-    q, dout = _q_and_dout(critic, cacts[-1], own, k1, lambda _: dq)
-    q = q.view(s, n, batch)
+    if others:  # Q's only dependence on ã_i is A(ã_i) = Σ_k A_k ã_i,k: dQ/dã_i is the advantage vector
+        value, adv, baseline = critic._assemble_others(cacts[-1], own)
+        q = (value + adv - baseline).view(s, n, batch)
+        dfresh = dq.unsqueeze(-1) * cacts[-1][..., 1:]
+    else:
+        q, dout = _q_and_dout(critic, cacts[-1], own, k1, lambda _: dq)
+        q = q.view(s, n, batch)
     pg = -(w.unsqueeze(1) * q).mean(-1).sum(-1)
     reg = cfg.logit_reg * logits.view(s, n, batch, -1).pow(2).mean(dim=(2, 3)).sum(-1)
-    if others:
-        dfresh = dout[..., :1] * cacts[-1][..., 1:]  # Q's only dependence on ã_i is A(ã_i) = Σ_k A_k ã_i,k
-    else:  # ã_i is in the trunk's input: dX of the first layer, for agent i's own action columns only
+    if not others:  # ã_i is in the trunk's input: dX of the first layer, for agent i's own action columns only
         _, d1 = _backward(critic_layers[1:], cacts[1:], dout, weights=False, input_grad=True, upto=upto)
         dh1 = torch.ops.aten.threshold_backward(d1, cacts[1], 0)
-        dx = torch.bmm(dh1, critic.own_rows(critic_layers[0].weight, s, upto).transpose(1, 2))  # [S*n, rows, A]
+        dx = torch.bmm(dh1, critic.own_rows(critic_layers[0].weight, upto).transpose(1, 2))  # [S*n, rows, A]
         if k1 == 1:
             dfresh = dx
         else:  # the taken row reads ã_i; alternative k reads ã_i ⊙ keep_k + put_k

@@ -185,7 +185,7 @@ class StackedCritic(nn.Module):
             base = torch.cat([states, joint_act * self.others_mask.unsqueeze(1)], -1).view(s * n, batch, -1)
             own = self.own_alternatives(self.own_action(joint_act)).reshape(s * n, -1, self.spec.action_dim)
             k1 = own.shape[1] // batch
-            h1 = self.joint_first_layer(self._tile(base, c), self._tile(own, c), s, upto)
+            h1 = self.joint_first_layer(self._tile(base, c), self._tile(own, c), upto)
             h = h1.view(c * s * n, k1 * batch, -1)
             for layer in self.trunk.layers[1:]:
                 h = layer(torch.relu(h), upto)
@@ -198,24 +198,28 @@ class StackedCritic(nn.Module):
         alt_own = own.unsqueeze(-3) * self.alt_keep[:, None, :] + self.alt_put[:, None, :]
         return torch.cat([own.unsqueeze(-3), alt_own], -3)
 
-    def own_rows(self, weight: torch.Tensor, seeds: int, upto: int | None = None) -> torch.Tensor:
-        """The first layer's rows that read agent i's own action, for every (critic, seed, agent) group (or the
-        first `upto` groups): weight [G, D, H] -> [G, A, H]."""
+    def own_row_index(self, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+        """(agents [n, 1], rows [n, A]): the first layer's input rows that read agent i's own action."""
         n, a, o = self.spec.n_agents, self.spec.action_dim, self.spec.max_obs_dim
-        w = weight if upto is None else weight[:upto]
-        rows = n * o + torch.arange(n, device=w.device).unsqueeze(1) * a + torch.arange(a, device=w.device)
-        per = w.view(w.shape[0] // n, n, w.shape[1], w.shape[2])
-        return per[:, torch.arange(n, device=w.device).unsqueeze(1), rows].reshape(w.shape[0], a, w.shape[2])
+        agents = torch.arange(n, device=device).unsqueeze(1)
+        return agents, n * o + agents * a + torch.arange(a, device=device)
 
-    def joint_first_layer(self, base: torch.Tensor, own: torch.Tensor, seeds: int,
-                          upto: int | None) -> torch.Tensor:
+    def own_rows(self, weight: torch.Tensor, upto: int | None = None) -> torch.Tensor:
+        """Those rows of a first-layer weight for every (critic, seed, agent) group (or the first `upto`
+        groups): [G, D, H] -> [G, A, H]."""
+        w = weight if upto is None else weight[:upto]
+        agents, rows = self.own_row_index(w.device)
+        per = w.view(w.shape[0] // self.spec.n_agents, self.spec.n_agents, w.shape[1], w.shape[2])
+        return per[:, agents, rows].reshape(w.shape[0], self.spec.action_dim, w.shape[2])
+
+    def joint_first_layer(self, base: torch.Tensor, own: torch.Tensor, upto: int | None) -> torch.Tensor:
         """The joint form's first trunk layer, pre-activation, for the taken action and every own alternative:
         base [G, B, D] is (s, a) with agent i's own slot zeroed, own [G, (K+1)·B, A] the own actions. The
         others' part is the same for all K+1 rows, so it is computed once: (base W + b) + own W_own, with W_own
         the rows that read agent i's action -> [G, K+1, B, H] (mathematically the layer on each full row)."""
         layer = self.trunk.layers[0]
         shared = layer(base, upto)  # [G, B, H]
-        per_own = torch.bmm(own, self.own_rows(layer.weight, seeds, upto))  # [G, (K+1)·B, H]
+        per_own = torch.bmm(own, self.own_rows(layer.weight, upto))  # [G, (K+1)·B, H]
         g, batch = shared.shape[0], shared.shape[1]
         return shared.unsqueeze(1) + per_own.view(g, -1, batch, shared.shape[2])
 
