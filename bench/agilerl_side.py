@@ -73,12 +73,13 @@ def fill_buffer(env, n: int, share: bool, seed: int = 0) -> ReplayBuffer:  # noq
     return buf
 
 
-def make_agent(algo: str, env, share: bool):  # noqa: ANN001, ANN201
+def make_agent(algo: str, env, share: bool, compiler: str | None = None):  # noqa: ANN001, ANN201
     agents = list(env.possible_agents)
     kw = {"observation_spaces": [env.observation_space(a) for a in agents],
           "action_spaces": [env.action_space(a) for a in agents],
           "agent_ids": [agent_id(a, share) for a in agents], "net_config": NET_CONFIG,
-          "batch_size": BATCH, "lr_actor": 1e-3, "lr_critic": 1e-4, "gamma": 0.85, "tau": 0.01, "device": "cpu"}
+          "batch_size": BATCH, "lr_actor": 1e-3, "lr_critic": 1e-4, "gamma": 0.85, "tau": 0.01, "device": "cpu",
+          "torch_compiler": compiler}
     return MATD3(**kw, policy_freq=2) if algo == "matd3" else MADDPG(**kw)
 
 
@@ -92,6 +93,7 @@ def main() -> None:
     p.add_argument("--share", action="store_true",
                    help="AgileRL's default grouping: adversary_0..2 share one actor and critic")
     p.add_argument("--describe", action="store_true", help="also print the networks")
+    p.add_argument("--compile", action="store_true", help="AgileRL's own torch_compiler='default'")
     args = p.parse_args()
     torch.set_num_threads(1)
     torch.manual_seed(0)
@@ -99,7 +101,7 @@ def main() -> None:
 
     env = make_env()
     buf = fill_buffer(env, args.fill, args.share)
-    agent = make_agent(args.algo, env, args.share)
+    agent = make_agent(args.algo, env, args.share, "default" if args.compile else None)
     agent.set_training_mode(True)
     if args.describe:
         print(agent.actors, agent.critics_1 if args.algo == "matd3" else agent.critics)
@@ -115,6 +117,7 @@ def main() -> None:
         "algo": args.algo, "updates_per_s": round(count / elapsed, 2), "seconds": round(elapsed, 2),
         "calls": count, "batch": BATCH, "hidden": HIDDEN, "torch_threads": torch.get_num_threads(),
         "policy_freq": getattr(agent, "policy_freq", 1), "shared_networks": args.share,
+        "torch_compiler": "default" if args.compile else None,
         "learn_includes": (
             "one agent.learn(TensorDict) call on a pre-sampled batch of 256 (buffer.sample() is outside the timed "
             "region, done once for a pool of batches cycled through): target actors on next obs, then per agent "

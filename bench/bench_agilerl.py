@@ -6,7 +6,9 @@ configs/simple_tag/{matd3,maddpg}.yaml and algo.batch_size=256. Theirs: bench/ag
 venv (AGILERL_PYTHON, default /work/agilerl-venv/bin/python) as a subprocess, which times `agent.learn()` on
 batches pre-sampled from AgileRL's own ReplayBuffer filled with random env transitions. The two are measured
 interleaved in the same run (ours, theirs, ours, theirs, ...), the median slice of each is reported, and the
-ratio ours/theirs is checked against the 4x target. Skipped (with the install line) when there is no AgileRL venv.
+ratio ours/theirs is checked against the 4x target. Ours with `algo.compile: true` is timed in the same rounds, and
+AgileRL with its own `torch_compiler='default'` once per algo; `best_over_best` is the faster of each side.
+Skipped (with the install line) when there is no AgileRL venv.
 
     python -m bench.run_all bench_agilerl [--quick]     # writes bench/results/bench_agilerl.json
 """
@@ -72,9 +74,10 @@ def ours_rate(state, batches: list, seconds: float) -> float:  # noqa: ANN001 - 
     return count / elapsed
 
 
-def theirs(python: str, algo: str, seconds: float, fill: int) -> dict:
+def theirs(python: str, algo: str, seconds: float, fill: int, compiled: bool = False) -> dict:
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    proc = subprocess.run([python, str(SIDE), "--algo", algo, "--seconds", str(seconds), "--fill", str(fill)],
+    extra = ["--compile", "--warmup", "40"] if compiled else []
+    proc = subprocess.run([python, str(SIDE), "--algo", algo, "--seconds", str(seconds), "--fill", str(fill), *extra],
                           capture_output=True, text=True, env=env, cwd=ROOT, timeout=600, check=False)
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
     if proc.returncode != 0 or not lines:
@@ -93,7 +96,9 @@ def run(quick: bool = False) -> dict:
     load = os.getloadavg()[0]
     notes = [f"1-min load average at start {load:.2f} on {os.cpu_count()} CPUs: compare ratios, not absolute rates",
              "interleaved: per round, ours then AgileRL's (a fresh subprocess each round) for each algo; median "
-             "slice reported", "AgileRL's timed region holds only learn() on pre-sampled batches; each subprocess "
+             "slice reported; ours with algo.compile=true timed in the same rounds, AgileRL's torch_compiler='default' "
+             "once per algo after the rounds (40 warm-up learn() calls)",
+             "AgileRL's timed region holds only learn() on pre-sampled batches; each subprocess "
              "also pays its imports, env rollout and warm-up, outside the timed region"]
     for n in notes:
         print(f"   {n}", flush=True)
@@ -103,35 +108,57 @@ def run(quick: bool = False) -> dict:
         cfg = load_config(ROOT / "configs" / "simple_tag" / f"{algo}.yaml")
         acfg = replace(cfg.algo, batch_size=BATCH)
         spec = make_env(cfg.env).spec
-        setups[algo] = (acfg, make_learner(spec, acfg, 0), [batch_for(spec, BATCH, rng) for _ in range(8)])
+        batches = [batch_for(spec, BATCH, rng) for _ in range(8)]
+        compiled = make_learner(spec, replace(acfg, compile=True), 0)
+        for b in batches[:2 * acfg.policy_delay]:  # torch.compile builds before any timing
+            update(compiled, b)
+        setups[algo] = (acfg, make_learner(spec, acfg, 0), batches, compiled)
     ours: dict[str, list[float]] = {a: [] for a in ALGOS}
+    ours_c: dict[str, list[float]] = {a: [] for a in ALGOS}
     agl: dict[str, list[float]] = {a: [] for a in ALGOS}
     meta: dict[str, dict] = {}
     for r in range(rounds):
         for algo in ALGOS:
-            acfg, state, batches = setups[algo]
+            acfg, state, batches, compiled = setups[algo]
             ours[algo].append(ours_rate(state, batches, seconds))
+            ours_c[algo].append(ours_rate(compiled, batches, seconds))
             res = theirs(python, algo, seconds, fill)
             agl[algo].append(res["updates_per_s"])
             meta[algo] = res
-            print(f"   round {r + 1} {algo}: ours {ours[algo][-1]:.1f}/s, AgileRL {agl[algo][-1]:.1f}/s", flush=True)
+            print(f"   round {r + 1} {algo}: ours {ours[algo][-1]:.1f}/s (compiled {ours_c[algo][-1]:.1f}/s), "
+                  f"AgileRL {agl[algo][-1]:.1f}/s", flush=True)
+    agl_c: dict[str, float | str] = {}
+    for algo in ALGOS:  # AgileRL's own torch_compiler, once per algo (its build takes ~a minute)
+        try:
+            agl_c[algo] = theirs(python, algo, seconds, fill, compiled=True)["updates_per_s"]
+        except (RuntimeError, subprocess.TimeoutExpired) as exc:
+            agl_c[algo] = f"failed: {str(exc)[-300:]}"
+        print(f"   {algo}: AgileRL with torch_compiler='default': {agl_c[algo]}", flush=True)
     out: dict = {"notes": notes, "torch_threads": 1, "batch": BATCH, "hidden": [64, 64], "target_ratio": TARGET,
                  "counting": COUNTING, "networks": NETWORKS, "python": sys.version.split()[0],
                  "agilerl_python": python}
     for algo in ALGOS:
-        acfg, _, _ = setups[algo]
+        acfg = setups[algo][0]
         o, t = float(np.median(ours[algo])), float(np.median(agl[algo]))
+        oc, tc = float(np.median(ours_c[algo])), agl_c[algo]
+        best_theirs = max(t, tc) if isinstance(tc, float) else t
         side = meta[algo]
         row = {"ours_updates_per_s": round(o, 1), "agilerl_updates_per_s": round(t, 1),
                "ours_over_agilerl": round(o / t, 2), "meets_target": o / t >= TARGET,
+               "ours_compiled_updates_per_s": round(oc, 1), "ours_compiled_over_agilerl": round(oc / t, 2),
+               "agilerl_compiled_updates_per_s": tc,
+               "best_over_best": round(max(o, oc) / best_theirs, 2),
+               "meets_target_best_over_best": max(o, oc) / best_theirs >= TARGET,
                "ours_slices": [round(x, 1) for x in ours[algo]], "agilerl_slices": [round(x, 1) for x in agl[algo]],
+               "ours_compiled_slices": [round(x, 1) for x in ours_c[algo]],
                "ours_policy_delay": acfg.policy_delay, "agilerl_policy_freq": side.get("policy_freq"),
                "agilerl_learn_includes": side.get("learn_includes"),
                "agilerl_network_groups": side.get("network_groups"), "agilerl_net_config": side.get("net_config"),
                "agilerl_torch": side.get("torch"), "agilerl_torch_threads": side.get("torch_threads")}
         out[f"simple_tag/{algo}/b{BATCH}"] = row
         print(f"   simple_tag/{algo}/b{BATCH}: ours {row['ours_updates_per_s']}/s vs AgileRL "
-              f"{row['agilerl_updates_per_s']}/s = {row['ours_over_agilerl']}x (target {TARGET}x)", flush=True)
+              f"{row['agilerl_updates_per_s']}/s = {row['ours_over_agilerl']}x (target {TARGET}x); ours compiled "
+              f"{row['ours_compiled_over_agilerl']}x; best of each side {row['best_over_best']}x", flush=True)
     return out
 
 

@@ -34,7 +34,9 @@ COMMON = ["train.eval_every=10000000", "train.checkpoint_every=10000000", "env.k
 
 
 def _train(args: list[str], tmp: Path) -> subprocess.Popen:
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    # one inductor cache per benchmark run: a compiled configuration is warmed once (`_warm`), so the short and
+    # the long budget pay the same (cache-hit) build and it cancels in the marginal rate
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", "TORCHINDUCTOR_CACHE_DIR": str(tmp / "inductor-cache")}
     return subprocess.Popen([sys.executable, "-m", "services.cli", "train", *args, "--no-progress"], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
 
@@ -50,27 +52,34 @@ def _wait(procs: list[subprocess.Popen], timeout: float = 1800) -> None:
             raise RuntimeError(f"training exited {p.returncode}: {err[-2000:]}")
 
 
-def _separate(config: str, steps: int, tmp: Path, backend: str = "vecmpe") -> float:
+def _sets(extra: list[str]) -> list[str]:
+    return [a for c in extra for a in ("--set", c)]
+
+
+def _separate(config: str, steps: int, tmp: Path, backend: str = "vecmpe", extra: tuple[str, ...] = ()) -> float:
     common = [c if not c.startswith("env.kwargs.backend") else f"env.kwargs.backend={backend}" for c in COMMON]
+    tag = f"sep{backend}{'c' if extra else ''}{steps}_{time.monotonic_ns()}"
     t0 = time.perf_counter()
     procs = [_train(["--config", config, "--set", f"train.total_steps={steps}", "--set", f"seed={s}",
-                     *[a for c in common for a in ("--set", c)], "--set", f"runs_dir={tmp}",
-                     "--run-id", f"sep{backend}{steps}_{s}"], tmp) for s in range(SEEDS)]
+                     *_sets([*common, *extra]), "--set", f"runs_dir={tmp}", "--run-id", f"{tag}_{s}"], tmp)
+             for s in range(SEEDS)]
     _wait(procs)
     return time.perf_counter() - t0
 
 
 def _population_cmd(config: str, steps: int, tmp: Path, tag: str) -> list[str]:
-    return ["--config", config, "--set", f"train.total_steps={steps}", *[a for c in COMMON for a in ("--set", c)],
+    return ["--config", config, "--set", f"train.total_steps={steps}", *_sets(COMMON),
             "--set", f"runs_dir={tmp}", "--seeds", ",".join(str(s) for s in range(SEEDS)),
             "--run-ids", ",".join(f"{tag}{steps}_{s}" for s in range(SEEDS))]
 
 
-def _population(configs: list[str], steps: int, tmp: Path, threads: int = 1) -> list[float]:
+def _population(configs: list[str], steps: int, tmp: Path, threads: int = 1,
+                extra: tuple[str, ...] = ()) -> list[float]:
     """Wall seconds of each config's population, the configs trained at the same time."""
     t0 = time.perf_counter()
-    procs = [_train([*_population_cmd(c, steps, tmp, f"pop{threads}_{i}_"), "--set", f"train.torch_threads={threads}"],
-                    tmp) for i, c in enumerate(configs)]
+    tag = f"pop{threads}{'c' if extra else ''}_{time.monotonic_ns()}"
+    procs = [_train([*_population_cmd(c, steps, tmp, f"{tag}_{i}_"), "--set", f"train.torch_threads={threads}",
+                     *_sets(list(extra))], tmp) for i, c in enumerate(configs)]
     ends: list[float | None] = [None] * len(procs)
     while any(e is None for e in ends):  # each process's own end, whichever finishes first
         for i, p in enumerate(procs):
@@ -83,6 +92,20 @@ def _population(configs: list[str], steps: int, tmp: Path, threads: int = 1) -> 
         time.sleep(0.05)
     _wait(procs)  # exit codes and stderr
     return [float(e) for e in ends if e is not None]
+
+
+def suite_overrides(suite: str = "configs/experiments/paper-mpe.yaml") -> tuple[str, ...]:
+    """The suite's own `algo.*` overrides (e.g. algo.compile=true): they change the update's speed, so the
+    projection trains with them; its train.* cadence is accounted separately (evaluations) or excluded."""
+    import yaml
+
+    return tuple(o for o in yaml.safe_load((ROOT / suite).read_text()).get("overrides", []) if o.startswith("algo."))
+
+
+def _warm(configs: list[str], tmp: Path, extra: tuple[str, ...]) -> None:
+    """A short population of each config with `extra`, so that torch.compile's cache holds its kernels."""
+    if any(e.startswith("algo.compile=true") for e in extra):
+        _population(configs, 1600, tmp, extra=extra)
 
 
 def _eval_seconds(config: str) -> float:
@@ -207,12 +230,16 @@ def run(quick: bool = False) -> dict:
     short, long = (1500, 3500) if quick else (3000, 9000)
     out: dict = {"seeds": SEEDS, "budgets": [short, long], "cores": os.cpu_count()}
     tag = "configs/simple_tag/matd3.yaml"
+    comp = ("algo.compile=true",)
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
+        _warm([tag], tmp, comp)
         walls = {"separate_vecmpe": {n: _separate(tag, n, tmp) for n in (short, long)},
                  "separate_mpe2": {n: _separate(tag, n, tmp, "mpe2") for n in (short, long)},
                  "population_1_thread": {n: _population([tag], n, tmp)[0] for n in (short, long)},
-                 "population_2_threads": {n: _population([tag], n, tmp, 2)[0] for n in (short, long)}}
+                 "population_2_threads": {n: _population([tag], n, tmp, 2)[0] for n in (short, long)},
+                 "separate_vecmpe_compiled": {n: _separate(tag, n, tmp, extra=comp) for n in (short, long)},
+                 "population_compiled": {n: _population([tag], n, tmp, extra=comp)[0] for n in (short, long)}}
     steps = SEEDS * (long - short)
     rate = {k: steps / (w[long] - w[short]) for k, w in walls.items()}
     base = rate["separate_vecmpe"]
@@ -220,7 +247,11 @@ def run(quick: bool = False) -> dict:
         "config": tag, "member_steps_per_s": {k: round(v, 1) for k, v in rate.items()},
         "ratio_vs_separate_vecmpe": {k: round(v / base, 2) for k, v in rate.items()},
         "ratio_vs_separate_mpe2": {k: round(v / rate["separate_mpe2"], 2) for k, v in rate.items()},
-        "target_ratio": 2.0, "wall_s": walls}
+        "compiled_population_over_compiled_separate": round(rate["population_compiled"]
+                                                            / rate["separate_vecmpe_compiled"], 2),
+        "target_ratio": 2.0, "wall_s": walls,
+        "note": "like with like: population_1_thread / separate_vecmpe (both eager, vecmpe) and population_compiled "
+                "/ separate_vecmpe_compiled (both algo.compile=true, inductor cache warmed once beforehand)"}
     for k, v in rate.items():
         print(f"   {k}: {v:.0f} member env steps/s = {v / base:.2f}x of {SEEDS} separate runs (vecmpe), "
               f"{v / rate['separate_mpe2']:.2f}x of {SEEDS} separate runs (mpe2) on {os.cpu_count()} cores",
@@ -232,30 +263,45 @@ def run(quick: bool = False) -> dict:
     if quick:
         return out
     configs = [(e, a) for e in ("simple_tag", "simple_adversary") for a in ("maddpg", "matd3", "permad3", "ecl_mad3pg")]
-    rates, evals, floors = {}, {}, {}
+    extra = suite_overrides()
+    modes = {"suite": extra, "eager": ()} if extra else {"suite": extra}  # eager: the same run's baseline
+    rates: dict[str, dict[str, float]] = {m: {} for m in modes}
+    evals, floors = {}, {}
     for i in range(0, len(configs), 2):
         pair = configs[i:i + 2]
         paths = [f"configs/{e}/{a}.yaml" for e, a in pair]
         with tempfile.TemporaryDirectory() as d:
-            walls = {n: _population(paths, n, Path(d)) for n in (short, long)}
-        for j, (e, a) in enumerate(pair):
-            rates[f"{e}/{a}"] = SEEDS * (long - short) / (walls[long][j] - walls[short][j])
+            _warm(paths, Path(d), extra)
+            for mode, sets in modes.items():
+                walls = {n: _population(paths, n, Path(d), extra=sets) for n in (short, long)}
+                for j, (e, a) in enumerate(pair):
+                    rates[mode][f"{e}/{a}"] = SEEDS * (long - short) / (walls[long][j] - walls[short][j])
     for e, a in configs:
         evals[f"{e}/{a}"] = _eval_seconds(f"configs/{e}/{a}.yaml")
         floors[f"{e}/{a}"], _ = _floor_s(e, a)
-    train_s = sum(SEEDS * BUDGET_STEPS / r for r in rates.values())
     eval_s = sum(SEEDS * 40 * t for t in evals.values())
-    projection_h = (train_s + eval_s) / 2 / 3600
+    projection = {m: (sum(SEEDS * BUDGET_STEPS / v for v in r.values()) + eval_s) / 2 / 3600
+                  for m, r in rates.items()}
+    projection_h = projection["suite"]
     floor_h = sum(SEEDS * f for f in floors.values()) / 2 / 3600
     out["suite"] = {
         "suite": "paper-mpe", "steps_per_run": BUDGET_STEPS, "seeds": SEEDS, "configurations": len(configs),
-        "member_steps_per_s": {k: round(v, 1) for k, v in rates.items()},
+        "suite_algo_overrides": list(extra),
+        "member_steps_per_s": {k: round(v, 1) for k, v in rates["suite"].items()},
         "eval_s_per_member_eval": {k: round(v, 2) for k, v in evals.items()},
         "projection_h_at_parallel_2": round(projection_h, 2), "target_h": 4.0,
         "compute_floor_h_at_parallel_2": round(floor_h, 2),
-        "note": "checkpoint writes excluded; rates measured two populations at a time on this machine"}
+        "note": "checkpoint writes and torch.compile's one-off build per job (~20-60 s) excluded; rates measured "
+                "two populations at a time on this machine, with the suite's algo.* overrides"}
+    if "eager" in rates:
+        out["suite"].update({
+            "eager_member_steps_per_s": {k: round(v, 1) for k, v in rates["eager"].items()},
+            "eager_projection_h_at_parallel_2": round(projection["eager"], 2),
+            "suite_over_eager": {k: round(rates["suite"][k] / v, 2) for k, v in rates["eager"].items()}})
     print(f"   paper-mpe at 1M steps x {SEEDS} seeds x 8 configurations: projected {projection_h:.2f} h at "
-          f"--parallel 2 (target 4 h); compute floor {floor_h:.2f} h", flush=True)
-    for k, v in rates.items():
+          f"--parallel 2 (target 4 h) with {list(extra)}"
+          + (f", {projection['eager']:.2f} h eager in the same run" if "eager" in projection else "")
+          + f"; compute floor {floor_h:.2f} h", flush=True)
+    for k, v in rates["suite"].items():
         print(f"     {k}: {v:.0f} member env steps/s, eval {evals[k]:.2f} s", flush=True)
     return out

@@ -7,7 +7,8 @@ Every figure is a ratio measured in the same process, interleaved, one torch thr
   and strides with no autograd at all. fraction = update rate / yardstick rate = achieved / yardstick GFLOP/s.
 - the update runs the hand-written gradients (common/gradients.py); the same update through autograd is timed
   beside it (`handwritten_over_autograd`), and the yardstick replays the autograd formulation's layers.
-- compiled: the same update with the losses through torch.compile (ECL_COMPILE, common/losses.py).
+- compiled: the same update with `algo.compile: true` (its functions through torch.compile, common/losses.py),
+  timed in the same interleaved slices as the rest.
 - population: S seeds in one stacked update against S separate learners updated in turn (seed-updates/s).
 - agents: updates/s and GFLOP per update for simple_tag with 3, 6, 12 adversaries and MACCSP with 2, 4, 8 UAVs.
 Also the issue's reference micro-benchmark: a stacked 84→64→64→1 critic step (8 groups) through autograd.
@@ -29,7 +30,7 @@ import numpy as np
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 
-from common import gradients, losses
+from common import gradients
 from common.config import AlgoConfig, EnvConfig, RunConfig
 from common.envs import make_env
 from common.learner import Batch, make_learner, update
@@ -162,13 +163,22 @@ def limit_row(spec: EnvSpec, cfg: AlgoConfig, size: int, seconds: float, compile
     """The update (hand-written gradients) against the yardstick: every forward layer of the autograd
     formulation as a plain baddbmm with autograd's backward. GFLOP/s are each side's own matmul work: the
     hand-written backward skips some (the critic trunk's dX in the dueling actor loss), so the update's
-    fraction of the yardstick's GFLOP/s is below its rate ratio (`rate_over_plain_baddbmm`)."""
+    fraction of the yardstick's GFLOP/s is below its rate ratio (`rate_over_plain_baddbmm`). With `compiled`,
+    the same update with `algo.compile: true` (built first, then timed in the same interleaved slices)."""
     batch = batch_for(spec, size, np.random.default_rng(0))
     work, calls = update_flops(spec, cfg, batch)
     work_auto, calls_auto = update_flops(spec, cfg, batch, manual=False)
     state, auto_state = make_learner(spec, cfg, 0), make_learner(spec, cfg, 0)
     fns = {"update": partial(update, state, batch), "update_autograd": partial(_autograd_update, auto_state, batch),
            "baddbmm_autograd": autograd_replay(calls_auto), "aten_matmuls": replay(calls)}
+    build = 0.0
+    if compiled:
+        comp = make_learner(spec, replace(cfg, compile=True), 0)
+        t0 = time.perf_counter()
+        for _ in range(2 * cfg.policy_delay):  # every compiled function built (and run once) before timing
+            update(comp, batch)
+        build = time.perf_counter() - t0
+        fns["update_compiled"] = partial(update, comp, batch)
     rates = interleaved(fns, seconds)
     upd = rates["update"]
     plain = rates["baddbmm_autograd"] * cfg.policy_delay  # one replay = one policy cycle of updates
@@ -185,29 +195,12 @@ def limit_row(spec: EnvSpec, cfg: AlgoConfig, size: int, seconds: float, compile
            "raw_aten_matmul_gflops": round(work * raw / 1e9, 2), "fraction_of_raw_matmuls": round(upd / raw, 3),
            "matmul_calls_per_update": len(calls) / cfg.policy_delay}
     if compiled:
-        row.update(compiled_row(spec, cfg, batch, seconds, state))
+        c = rates["update_compiled"]
+        row.update({"compiled_updates_per_s": round(c, 1), "compiled_over_eager": round(c / upd, 2),
+                    "compiled_achieved_gflops": round(work * c / 1e9, 2),
+                    "compiled_fraction_of_plain_baddbmm": round(work * c / (work_auto * plain), 3),
+                    "compile_build_s": round(build, 1)})
     return row
-
-
-def compiled_row(spec: EnvSpec, cfg: AlgoConfig, batch: Batch, seconds: float, eager_state) -> dict:
-    comp = make_learner(spec, cfg, 0)
-    t0 = time.perf_counter()
-    losses.set_compile(True)
-    try:
-        for _ in range(2 * cfg.policy_delay):
-            update(comp, batch)
-        build = time.perf_counter() - t0
-        rates: dict[str, list[float]] = {"eager": [], "compiled": []}
-        for _ in range(3):  # interleaved: the switch is flipped between slices
-            losses.set_compile(False)
-            rates["eager"].append(per_second(lambda: update(eager_state, batch), seconds / 3))
-            losses.set_compile(True)
-            rates["compiled"].append(per_second(lambda: update(comp, batch), seconds / 3))
-    finally:
-        losses.set_compile(False)
-    e, c = float(np.median(rates["eager"])), float(np.median(rates["compiled"]))
-    return {"compiled_updates_per_s": round(c, 1), "compiled_over_eager": round(c / e, 2),
-            "compile_build_s": round(build, 1)}
 
 
 def reference_microbench(size: int, seconds: float) -> dict:

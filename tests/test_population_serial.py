@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from common import checkpoint as ckpt
+from common import losses
 from common.checkpoint import resume_points
 from common.config import ConfigError, load_config
 from common.envs.members import ListMemberEnvs, VecMemberEnvs, make_member_envs
@@ -66,10 +67,13 @@ def test_a_member_does_not_depend_on_the_other_members(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow  # several seconds of training: make test runs it, make test-fast skips it
-@pytest.mark.parametrize("backend", ["vecmpe", "mpe2"])
+@pytest.mark.parametrize("backend", ["vecmpe", "mpe2", "vecmpe-compiled"])
 def test_resumed_population_continues_exactly_as_an_uninterrupted_one(backend: str, tmp_path: Path) -> None:
+    """Also with algo.compile (paper-mpe trains so): a resumed job rebuilds the same kernels."""
     torch.set_num_threads(1)
-    sets = [VEC] if backend == "vecmpe" else []
+    sets = {"vecmpe": [VEC], "mpe2": [], "vecmpe-compiled": [VEC, "algo.compile=true"]}[backend]
+    if "algo.compile=true" in sets:
+        torch._dynamo.reset()  # a fresh recompile budget, so these populations really run compiled
     straight = run([0, 1], tmp_path / "straight", *sets)
     first = run([0, 1], tmp_path / "split", *sets, "train.total_steps=300")
     dirs = [tmp_path / "split" / "s0", tmp_path / "split" / "s1"]
@@ -83,6 +87,11 @@ def test_resumed_population_continues_exactly_as_an_uninterrupted_one(backend: s
         assert episodes(tmp_path / "straight" / f"s{k}") == episodes(dirs[k])
         evals = read_metrics(dirs[k] / "metrics.jsonl", "eval")
         assert [e["step"] for e in evals] == [300, 600]
+    if "algo.compile=true" in sets:  # compiled, not quietly eager: graphs were built and none fell back
+        from torch._dynamo.utils import counters
+
+        assert counters["stats"]["unique_graphs"] >= 2
+        assert all(impl is not fn for fn, impl in losses._compiled.items())
 
 
 @pytest.mark.slow  # several seconds of training: make test runs it, make test-fast skips it

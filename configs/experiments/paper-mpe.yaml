@@ -27,3 +27,6 @@ overrides:
   - train.eval_episodes=10        # greedy episodes per eval for Q RMSE / bias (Table 14)
   - train.checkpoint_every=50000  # an interrupted job loses at most one interval
   - train.log_every_episodes=10
+  # torch.compile of the update (common/losses.py): the same maths to float rounding, a one-off build of
+  # ~20-60 s per job, then ~1.6x the member steps/s of an eager population (bench/results/bench_population.json)
+  - algo.compile=true
