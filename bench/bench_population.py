@@ -4,7 +4,11 @@
    MATD3, paper pacing, vecmpe backend for both) trained as five `ecl train` processes started together and as
    one `ecl train --seeds 0,1,2,3,4` process. Rate = env steps of all five members per wall second, marginal:
    the difference between a long and a short budget, so start-up, warm-up and the first replay fill cancel.
-2. **Suite projection.** Every configuration of paper-mpe (4 algorithms x 2 envs) trained as a population of 5
+   Eager and with `algo.compile=true` on both sides (the inductor cache warmed first, so both budgets pay the
+   same cached build), 1 and 2 torch threads for the population; the variants are interleaved over 2 rounds
+   and each rate is the median of its rounds (this host's speed drifts by tens of percent within minutes).
+2. **Suite projection.** Every configuration of paper-mpe (4 algorithms x 2 envs, with the suite's own algo.*
+   overrides, i.e. compiled, and eager as the same run's baseline) trained as a population of 5
    for the same two budgets, two configurations at a time (as `ecl experiment --parallel 2` runs them), gives a
    marginal member-steps/s per configuration; the projection is sum(5 x 1M / rate) / 2 parallel jobs, plus the
    measured cost of the evaluations the suite makes (40 evals x 10 episodes per member). Checkpoint writes are
@@ -25,6 +29,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 BUDGET_STEPS = 1_000_000
@@ -226,36 +232,58 @@ def plot_growth(g: dict, path: Path) -> str:
     return str(path.relative_to(ROOT))
 
 
-def run(quick: bool = False) -> dict:
-    short, long = (1500, 3500) if quick else (3000, 9000)
-    out: dict = {"seeds": SEEDS, "budgets": [short, long], "cores": os.cpu_count()}
+def population_vs_separate(short: int, long: int, rounds: int = 2) -> dict:
+    """Item 1: member env steps/s of one population of 5 against 5 separate runs, eager and compiled.
+
+    The host's speed drifts by tens of percent within minutes, so the variants are interleaved: each round runs
+    every variant at both budgets, and each variant's rate is the median of its rounds' marginal rates."""
     tag = "configs/simple_tag/matd3.yaml"
     comp = ("algo.compile=true",)
+    variants = {
+        "separate_vecmpe": lambda n, tmp: _separate(tag, n, tmp),
+        "separate_mpe2": lambda n, tmp: _separate(tag, n, tmp, "mpe2"),
+        "population_1_thread": lambda n, tmp: _population([tag], n, tmp)[0],
+        "population_2_threads": lambda n, tmp: _population([tag], n, tmp, 2)[0],
+        "separate_vecmpe_compiled": lambda n, tmp: _separate(tag, n, tmp, extra=comp),
+        "population_compiled": lambda n, tmp: _population([tag], n, tmp, extra=comp)[0],
+        "population_compiled_2_threads": lambda n, tmp: _population([tag], n, tmp, 2, extra=comp)[0]}
+    steps = SEEDS * (long - short)
+    slices: dict[str, list[float]] = {k: [] for k in variants}
+    walls: dict[str, list[dict[int, float]]] = {k: [] for k in variants}
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        _warm([tag], tmp, comp)
-        walls = {"separate_vecmpe": {n: _separate(tag, n, tmp) for n in (short, long)},
-                 "separate_mpe2": {n: _separate(tag, n, tmp, "mpe2") for n in (short, long)},
-                 "population_1_thread": {n: _population([tag], n, tmp)[0] for n in (short, long)},
-                 "population_2_threads": {n: _population([tag], n, tmp, 2)[0] for n in (short, long)},
-                 "separate_vecmpe_compiled": {n: _separate(tag, n, tmp, extra=comp) for n in (short, long)},
-                 "population_compiled": {n: _population([tag], n, tmp, extra=comp)[0] for n in (short, long)}}
-    steps = SEEDS * (long - short)
-    rate = {k: steps / (w[long] - w[short]) for k, w in walls.items()}
+        for warm in ("population_compiled", "population_compiled_2_threads", "separate_vecmpe_compiled"):
+            variants[warm](1600, tmp)  # every compiled shape and thread count in the cache before timing
+        for _ in range(rounds):
+            for k, fn in variants.items():
+                w = {n: fn(n, tmp) for n in (short, long)}
+                walls[k].append(w)
+                slices[k].append(steps / (w[long] - w[short]))
+    rate = {k: float(np.median(v)) for k, v in slices.items()}
     base = rate["separate_vecmpe"]
-    out["population_vs_separate"] = {
-        "config": tag, "member_steps_per_s": {k: round(v, 1) for k, v in rate.items()},
+    for k, v in rate.items():
+        print(f"   {k}: {v:.0f} member env steps/s = {v / base:.2f}x of {SEEDS} separate runs (vecmpe), "
+              f"{v / rate['separate_mpe2']:.2f}x of {SEEDS} separate runs (mpe2) on {os.cpu_count()} cores "
+              f"(rounds: {', '.join(f'{x:.0f}' for x in slices[k])})", flush=True)
+    return {
+        "config": tag, "rounds": rounds, "member_steps_per_s": {k: round(v, 1) for k, v in rate.items()},
+        "member_steps_per_s_rounds": {k: [round(x, 1) for x in v] for k, v in slices.items()},
         "ratio_vs_separate_vecmpe": {k: round(v / base, 2) for k, v in rate.items()},
         "ratio_vs_separate_mpe2": {k: round(v / rate["separate_mpe2"], 2) for k, v in rate.items()},
         "compiled_population_over_compiled_separate": round(rate["population_compiled"]
                                                             / rate["separate_vecmpe_compiled"], 2),
+        "compiled_population_2_threads_over_compiled_separate": round(rate["population_compiled_2_threads"]
+                                                                      / rate["separate_vecmpe_compiled"], 2),
         "target_ratio": 2.0, "wall_s": walls,
         "note": "like with like: population_1_thread / separate_vecmpe (both eager, vecmpe) and population_compiled "
-                "/ separate_vecmpe_compiled (both algo.compile=true, inductor cache warmed once beforehand)"}
-    for k, v in rate.items():
-        print(f"   {k}: {v:.0f} member env steps/s = {v / base:.2f}x of {SEEDS} separate runs (vecmpe), "
-              f"{v / rate['separate_mpe2']:.2f}x of {SEEDS} separate runs (mpe2) on {os.cpu_count()} cores",
-              flush=True)
+                "/ separate_vecmpe_compiled (both algo.compile=true, inductor cache warmed beforehand for every "
+                "compiled shape and thread count); median over interleaved rounds"}
+
+
+def run(quick: bool = False) -> dict:
+    short, long = (1500, 3500) if quick else (3000, 9000)
+    out: dict = {"seeds": SEEDS, "budgets": [short, long], "cores": os.cpu_count()}
+    out["population_vs_separate"] = population_vs_separate(short, long, 1 if quick else 2)
     g = growth(quick)
     g["plot"] = plot_growth(g, ROOT / "bench/results/bench_population.png")
     out["growth"] = g

@@ -137,8 +137,9 @@ class AlgoConfig(_Section):
     actor_uses_is_weights: bool = setting(False, "Weight the actor loss by the replay IS weights too (ablation; "
                                                  "LAP/PAL argue against it).")
     compile: bool = setting(False, "Run the update's loss-and-gradient functions through torch.compile "
-                                   "(inductor; also ECL_COMPILE=1). Costs ~20 s of build per process and shape; "
-                                   "pays on runs longer than a few minutes (bench/bench_update.py).")
+                                   "(inductor; also ECL_COMPILE=1). Costs ~5-60 s of build per process and shape; "
+                                   "then 1.3-1.7x the eager update (bench/bench_update.py): worth it for any run "
+                                   "longer than a few minutes (paper-mpe sets it).")
     device: str = setting("cpu", "Where the learner's networks and update run (and the evaluator's critic): cpu, or "
                                  "cuda / cuda:N on a host with a GPU and the CUDA build of torch (README, 'Learner "
                                  "on a GPU'); checked when the learner is built.")
