@@ -105,7 +105,8 @@ def suite_overrides(suite: str = "configs/experiments/paper-mpe.yaml") -> tuple[
     projection trains with them; its train.* cadence is accounted separately (evaluations) or excluded."""
     import yaml
 
-    return tuple(o for o in yaml.safe_load((ROOT / suite).read_text()).get("overrides", []) if o.startswith("algo."))
+    overrides = (yaml.safe_load((ROOT / suite).read_text()) or {}).get("overrides") or []
+    return tuple(o for o in overrides if o.startswith("algo."))
 
 
 def _warm(configs: list[str], tmp: Path, extra: tuple[str, ...]) -> None:
