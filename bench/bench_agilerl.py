@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from bench.bench_update import batch_for
+from bench.bench_update import batch_for, compiled_learner
 from common.config import load_config
 from common.envs import make_env
 from common.learner import make_learner, update
@@ -109,9 +109,7 @@ def run(quick: bool = False) -> dict:
         acfg = replace(cfg.algo, batch_size=BATCH)
         spec = make_env(cfg.env).spec
         batches = [batch_for(spec, BATCH, rng) for _ in range(8)]
-        compiled = make_learner(spec, replace(acfg, compile=True), 0)
-        for b in batches[:2 * acfg.policy_delay]:  # torch.compile builds before any timing
-            update(compiled, b)
+        compiled, _ = compiled_learner(spec, acfg, batches)  # torch.compile builds before any timing
         setups[algo] = (acfg, make_learner(spec, acfg, 0), batches, compiled)
     ours: dict[str, list[float]] = {a: [] for a in ALGOS}
     ours_c: dict[str, list[float]] = {a: [] for a in ALGOS}

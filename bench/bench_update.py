@@ -159,6 +159,16 @@ def _autograd_update(state, batch: Batch) -> None:
         gradients.set_enabled(True)
 
 
+def compiled_learner(spec: EnvSpec, cfg: AlgoConfig, batches: list[Batch]):  # noqa: ANN201 - (LearnerState, s)
+    """A learner with `algo.compile: true` whose every compiled function is built (and run once) on `batches`
+    before any timing; returns it and the build's wall seconds."""
+    comp = make_learner(spec, replace(cfg, compile=True), 0)
+    t0 = time.perf_counter()
+    for k in range(2 * cfg.policy_delay):  # a critic step and an actor step at least
+        update(comp, batches[k % len(batches)])
+    return comp, time.perf_counter() - t0
+
+
 def limit_row(spec: EnvSpec, cfg: AlgoConfig, size: int, seconds: float, compiled: bool) -> dict:
     """The update (hand-written gradients) against the yardstick: every forward layer of the autograd
     formulation as a plain baddbmm with autograd's backward. GFLOP/s are each side's own matmul work: the
@@ -173,11 +183,7 @@ def limit_row(spec: EnvSpec, cfg: AlgoConfig, size: int, seconds: float, compile
            "baddbmm_autograd": autograd_replay(calls_auto), "aten_matmuls": replay(calls)}
     build = 0.0
     if compiled:
-        comp = make_learner(spec, replace(cfg, compile=True), 0)
-        t0 = time.perf_counter()
-        for _ in range(2 * cfg.policy_delay):  # every compiled function built (and run once) before timing
-            update(comp, batch)
-        build = time.perf_counter() - t0
+        comp, build = compiled_learner(spec, cfg, [batch])
         fns["update_compiled"] = partial(update, comp, batch)
     rates = interleaved(fns, seconds)
     upd = rates["update"]
