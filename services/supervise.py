@@ -178,7 +178,8 @@ def _is_supervisord_of(pid: int, run_dir: Path) -> bool:
     except OSError:
         return _alive(pid)  # no /proc: the pid file and a live pid are all there is
     text = [a.decode(errors="replace") for a in argv]
-    return any("supervisord" in a for a in text) and str(run_dir / "supervisord.conf") in text
+    conf = str(Path(run_dir).resolve() / "supervisord.conf")  # supervisord is started with the absolute path
+    return any("supervisord" in a for a in text) and conf in text
 
 
 def _socket_answers(path: Path) -> bool:
