@@ -6,7 +6,7 @@ cd "$(dirname "$0")/.."
 STEPS=${STEPS:-60000}
 SEED=${SEED:-0}
 for algo in ecl_mad3pg maddpg; do
-  .venv/bin/ecl train --config configs/simple_adversary/$algo.yaml --no-progress \
+  .venv/bin/ecl train --config configs/simple_adversary/$algo.yaml --no-progress --json \
     --set train.total_steps=$STEPS --set train.eval_episodes=20 --set seed=$SEED \
     --run-id learning-check__${algo}__s${SEED}__${STEPS} > runs/learning-check-$algo.json
   .venv/bin/python - "$algo" <<'PY'

@@ -11,6 +11,7 @@ import importlib
 import sys
 
 from common.config import ConfigError, load_config
+from common.memory import retain_freed_memory
 
 SERVICES = ("router", "buffer", "learner", "rollout", "evaluator")
 DEFAULT_INSTANCE = {"rollout": "w0"}
@@ -42,6 +43,9 @@ def run_service(service: str, args: argparse.Namespace) -> int:
 
 
 def module_main(service: str, argv: list[str] | None = None) -> int:
+    """`python -m services.<service>` (how `make up`'s supervisord starts each service): the same freed-memory
+    tuning as every `ecl` command (common/memory.py), then the shared command line."""
+    retain_freed_memory()
     parser = argparse.ArgumentParser(prog=f"python -m services.{service}")
     add_service_args(parser, service)
     return run_service(service, parser.parse_args(argv))

@@ -53,3 +53,15 @@ def test_the_switch_keeps_glibcs_defaults(monkeypatch: pytest.MonkeyPatch) -> No
 
     monkeypatch.setenv("ECL_MALLOC_DEFAULT", "1")
     assert retain_freed_memory() is False
+
+
+def test_services_started_by_make_up_tune_their_allocator_too(monkeypatch: pytest.MonkeyPatch) -> None:
+    """supervisord starts `python -m services.<svc>` (deploy/local/program.tmpl), not `ecl`: that entry point
+    must apply the same tuning before the service runs."""
+    import services.runner as runner
+
+    order: list[str] = []
+    monkeypatch.setattr(runner, "retain_freed_memory", lambda: order.append("tuned") or True)
+    monkeypatch.setattr(runner, "run_service", lambda service, args: order.append(f"run {service}") or 0)
+    assert runner.module_main("buffer", ["--config", "configs/simple_tag/maddpg.yaml"]) == 0
+    assert order == ["tuned", "run buffer"]
