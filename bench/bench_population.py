@@ -19,10 +19,14 @@
    updates; JSON and bench/results/bench_population.png.
 4. **Compute floor.** The suite's updates (0.25 per env step at batch 64) times the FLOPs of one update (from
    bench_update's count) at the plain-baddbmm rate measured in the same run.
+5. **The GIL's ceiling** (bench/gil_ceiling.py): two Python threads in one process, each training its own
+   population, against one thread; why a one-process population reaches the second core only through torch's
+   intra-op threads.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -281,10 +285,46 @@ def population_vs_separate(short: int, long: int, rounds: int = 2) -> dict:
                 "compiled shape and thread count); median over interleaved rounds"}
 
 
+def gil_ceiling(steps: int, seeds: int = SEEDS, warm: int = 2500) -> dict:
+    """Item 5: two Python threads in one process, each training its own population, against one thread
+    (bench/gil_ceiling.py), eager and compiled: how much of the second core a one-process design can reach."""
+    out: dict = {}
+    with tempfile.TemporaryDirectory() as d:
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", "TORCHINDUCTOR_CACHE_DIR": str(Path(d) / "inductor-cache")}
+        for compiled in (False, True):
+            mode = "compiled" if compiled else "eager"
+            rates = {}
+            for threads in (1, 2):
+                cmd = [sys.executable, "-m", "bench.gil_ceiling", "--threads", str(threads), "--steps", str(steps),
+                       "--seeds", str(seeds), "--warm", str(warm), *(["--compile"] if compiled else [])]
+                res = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800)
+                if res.returncode != 0:
+                    raise RuntimeError(f"gil_ceiling exited {res.returncode}: {res.stderr[-2000:]}")
+                rates[threads] = json.loads(res.stdout.strip().splitlines()[-1])["member_steps_per_s"]
+            out[mode] = {"one_thread": round(rates[1], 1), "two_threads": round(rates[2], 1),
+                         "two_over_one": round(rates[2] / rates[1], 2)}
+            print(f"   one process, two Python threads ({mode}): {rates[2]:.0f} vs {rates[1]:.0f} member steps/s with "
+                  f"one = {rates[2] / rates[1]:.2f}x", flush=True)
+    out["note"] = ("each thread trains its own population of simple_tag ECL-MAD3PG (vecmpe), torch at 1 intra-op "
+                   "thread; near 1x means the GIL lets the threads take turns on one core")
+    return out
+
+
+def per_core(pvs: dict, cores: int) -> dict:
+    """The population's rate against what each core gives the separate runs (they use all `cores`; a population
+    uses one, plus torch's intra-op threads when it has two)."""
+    r = pvs["member_steps_per_s"]
+    return {"eager": round(r["population_1_thread"] / (r["separate_vecmpe"] / cores), 2),
+            "compiled": round(r["population_compiled"] / (r["separate_vecmpe_compiled"] / cores), 2),
+            "note": f"population at 1 thread / (5 separate runs' rate / {cores} cores), like with like"}
+
+
 def run(quick: bool = False) -> dict:
     short, long = (1500, 3500) if quick else (3000, 9000)
     out: dict = {"seeds": SEEDS, "budgets": [short, long], "cores": os.cpu_count()}
     out["population_vs_separate"] = population_vs_separate(short, long, 1 if quick else 2)
+    out["population_vs_separate"]["per_core"] = per_core(out["population_vs_separate"], os.cpu_count() or 1)
+    out["gil_ceiling"] = gil_ceiling(1000 if quick else 5000)
     g = growth(quick)
     g["plot"] = plot_growth(g, ROOT / "bench/results/bench_population.png")
     out["growth"] = g

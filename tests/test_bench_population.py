@@ -23,3 +23,32 @@ def test_a_suite_without_overrides_projects_eager(tmp_path: Path) -> None:
     suite = tmp_path / "s.yaml"
     suite.write_text(yaml.safe_dump({"name": "x"}))
     assert suite_overrides(str(suite)) == ()
+
+
+def test_per_core_ratio_divides_the_separate_runs_rate_by_the_cores() -> None:
+    from bench.bench_population import per_core
+
+    pvs = {"member_steps_per_s": {"population_1_thread": 1500.0, "separate_vecmpe": 1000.0,
+                                  "population_compiled": 1800.0, "separate_vecmpe_compiled": 1600.0}}
+    out = per_core(pvs, 2)
+    assert (out["eager"], out["compiled"]) == (3.0, 2.25)
+
+
+def test_gil_ceiling_trains_one_population_per_thread(tmp_path: Path) -> None:
+    """Both threads' populations train (updates happen) for the timed steps; a small, bounded run."""
+    from bench.gil_ceiling import measure
+
+    out = measure(threads=2, compiled=False, steps=120, seeds=2, warm=200, warmup_steps=100,
+                  extra=("replay.min_size_to_sample=128",))
+    assert out["threads"] == 2 and out["member_steps_per_s"] > 0
+    assert out["updates"] > 0
+
+
+def test_gil_ceiling_refuses_a_zero_thread_count() -> None:
+    import pytest
+
+    from bench.gil_ceiling import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--threads", "0"])
+    assert exc.value.code == 2
