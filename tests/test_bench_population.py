@@ -52,3 +52,18 @@ def test_gil_ceiling_refuses_a_zero_thread_count() -> None:
     with pytest.raises(SystemExit) as exc:
         main(["--threads", "0"])
     assert exc.value.code == 2
+
+
+def test_the_quick_run_reports_per_core_and_gil_sections(monkeypatch, tmp_path: Path) -> None:
+    """run()'s wiring: the measured sections (stubbed here, each measured by its own tests) land in the output."""
+    import bench.bench_population as bp
+
+    rates = {"population_1_thread": 1500.0, "separate_vecmpe": 1000.0, "population_compiled": 1800.0,
+             "separate_vecmpe_compiled": 1600.0}
+    monkeypatch.setattr(bp, "population_vs_separate", lambda short, long, rounds: {"member_steps_per_s": rates})
+    monkeypatch.setattr(bp, "growth", lambda quick: {"note": "stub"})
+    monkeypatch.setattr(bp, "plot_growth", lambda g, path: str(tmp_path / "plot.png"))
+    monkeypatch.setattr(bp, "gil_ceiling", lambda steps: {"steps": steps})
+    out = bp.run(quick=True)
+    assert out["population_vs_separate"]["per_core"]["eager"] == round(1500 / (1000 / out["cores"]), 2)
+    assert out["gil_ceiling"] == {"steps": 1000}
