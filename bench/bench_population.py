@@ -21,7 +21,8 @@
    bench_update's count) at the plain-baddbmm rate measured in the same run.
 5. **The GIL's ceiling** (bench/gil_ceiling.py): two Python threads in one process, each training its own
    population, against one thread; why a one-process population reaches the second core only through torch's
-   intra-op threads.
+   intra-op threads. Then the same with inductor's compiled kernels made to run outside the GIL (which they
+   do not in torch 2.13), and one population of 5 split into 3 + 2 members over two threads.
 """
 
 from __future__ import annotations
@@ -285,6 +286,11 @@ def population_vs_separate(short: int, long: int, rounds: int = 2) -> dict:
                 "compiled shape and thread count); median over interleaved rounds"}
 
 
+RELEASED_SWITCH_US = 50
+"""GIL switch interval for the GIL-free-kernel rows: at Python's 5 ms a thread that released the GIL for a
+short kernel waits an interval to get it back (measured: 200 us and the default are slower than 50 us)."""
+
+
 def gil_ceiling(steps: int, seeds: int = SEEDS, warm: int = 2500) -> dict:
     """Item 5: two Python threads in one process, each training its own population, against one thread
     (bench/gil_ceiling.py), eager and compiled: how much of the second core a one-process design can reach."""
@@ -305,8 +311,31 @@ def gil_ceiling(steps: int, seeds: int = SEEDS, warm: int = 2500) -> dict:
                          "two_over_one": round(rates[2] / rates[1], 2)}
             print(f"   one process, two Python threads ({mode}): {rates[2]:.0f} vs {rates[1]:.0f} member steps/s with "
                   f"one = {rates[2] / rates[1]:.2f}x", flush=True)
+        rel = {}  # compiled, with inductor's kernels releasing the GIL and a 50 us switch interval
+        split = f"{seeds - seeds // 2},{seeds // 2}"
+        for name, threads, sizes in (("one_thread", 1, str(seeds)), ("two_threads", 2, str(seeds)),
+                                     ("split_3_2", 1, split)):
+            cmd = [sys.executable, "-m", "bench.gil_ceiling", "--threads", str(threads), "--steps", str(steps),
+                   "--seeds", sizes, "--warm", str(warm), "--compile", "--release-kernel-gil",
+                   "--switch-us", str(RELEASED_SWITCH_US)]
+            res = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800)
+            if res.returncode != 0:
+                raise RuntimeError(f"gil_ceiling exited {res.returncode}: {res.stderr[-2000:]}")
+            rel[name] = round(json.loads(res.stdout.strip().splitlines()[-1])["member_steps_per_s"], 1)
+        held = out["compiled"]["one_thread"]
+        out["compiled_kernels_release_gil"] = {
+            **rel, "switch_interval_us": RELEASED_SWITCH_US,
+            "two_over_one": round(rel["two_threads"] / rel["one_thread"], 2),
+            "split_over_held_population": round(rel["split_3_2"] / held, 2),
+            "one_thread_over_held": round(rel["one_thread"] / held, 2)}
+        print(f"   kernels GIL-free, {RELEASED_SWITCH_US} us switch: two threads {rel['two_threads']:.0f} vs one "
+              f"{rel['one_thread']:.0f} member steps/s; one population of 5 split 3+2 over two threads "
+              f"{rel['split_3_2']:.0f} vs {held:.0f} for the population of 5 on one thread", flush=True)
     out["note"] = ("each thread trains its own population of simple_tag ECL-MAD3PG (vecmpe), torch at 1 intra-op "
-                   "thread; near 1x means the GIL lets the threads take turns on one core")
+                   "thread; near 1x means the GIL lets the threads take turns on one core. "
+                   "compiled_kernels_release_gil: the same with inductor's CPU kernels run outside the GIL "
+                   "(bench/gil_ceiling.py --release-kernel-gil), and one population of 5 split into 3 + 2 members "
+                   "on two threads, against the compiled population of 5 on one thread")
     return out
 
 

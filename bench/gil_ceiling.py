@@ -8,7 +8,19 @@ ceiling directly: every thread trains its own population (no shared state, no lo
 intra-op thread, after every population has warmed up (and built its compiled functions) on its own.
 total rate(T threads) / rate(1 thread) near 1 means the threads take turns on one core.
 
+`--release-kernel-gil` asks what the compiled path would give if its kernels ran without the GIL. In torch
+2.13 they do not: inductor wraps each generated C++ CPU kernel in a Python binding whose entry is
+`kernel(args); Py_RETURN_NONE;` (torch/_inductor/codecache.py, `CppPythonBindingsCodeCache`), so a thread in a
+compiled kernel holds the GIL for the whole kernel, unlike eager ATen ops, which release it. The option
+rewrites that entry to parse the arguments with the GIL and run the kernel between `Py_BEGIN_ALLOW_THREADS`
+and `Py_END_ALLOW_THREADS`, in this benchmark process only (kernels built under it are cached under another
+key). `--switch-us` sets Python's GIL switch interval (`sys.setswitchinterval`, default 5000 us): with short
+GIL-free kernels a thread that released the GIL otherwise waits a whole interval to get it back.
+`--seeds 3,2` trains one population per listed size, each on its own thread: one population of 5 split over
+two threads, against `--seeds 5 --threads 1`.
+
     python -m bench.gil_ceiling --threads 2 [--compile] [--steps 5000] [--seeds 5]    (prints one JSON line)
+    python -m bench.gil_ceiling --compile --release-kernel-gil --switch-us 50 --seeds 3,2
 """
 
 from __future__ import annotations
@@ -22,28 +34,51 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+HELD_ENTRY = "kernel({}); Py_RETURN_NONE;"
+FREE_ENTRY = "[](auto... a) {{ Py_BEGIN_ALLOW_THREADS kernel(a...); Py_END_ALLOW_THREADS }}({}); Py_RETURN_NONE;"
+"""The arguments (the `{}`, which call the Python C API) are evaluated with the GIL held, before the lambda."""
 
 
-def measure(threads: int, compiled: bool, steps: int, seeds: int, warm: int = 2500,
+def release_kernel_gil() -> None:
+    """Make inductor's CPU kernels built from now on in this process run without the GIL (see module doc).
+
+    Refuses, rather than guessing, when this torch's kernel entry is not the one this was written against."""
+    from torch._inductor import codecache
+
+    cache = codecache.CppPythonBindingsCodeCache
+    entry = getattr(cache, "call_entry_function", None)
+    if entry == FREE_ENTRY:
+        return
+    if entry != HELD_ENTRY:
+        raise RuntimeError(f"inductor's kernel entry is {entry!r}, not {HELD_ENTRY!r}: this torch is not the one "
+                           "--release-kernel-gil was written for")
+    cache.call_entry_function = FREE_ENTRY
+
+
+def measure(threads: int, compiled: bool, steps: int, seeds: int | list[int], warm: int = 2500,
             config: str = "configs/simple_tag/ecl_mad3pg.yaml", warmup_steps: int = 1000,
             extra: tuple[str, ...] = ()) -> dict:
-    """Total member env steps/s of `threads` populations of `seeds` members, stepped concurrently."""
+    """Total member env steps/s of populations stepped concurrently, one per thread: `threads` populations of
+    `seeds` members, or one population per size when `seeds` is a list (then `threads` must match it)."""
     import torch
 
     from common.config import load_config
     from services.population_serial import PopulationSerial
 
+    sizes = [seeds] * threads if isinstance(seeds, int) else list(seeds)
+    if len(sizes) != threads or min(sizes) < 1:
+        raise ValueError(f"{threads} threads for population sizes {sizes}")
     torch.set_num_threads(1)
     pops = []
     with tempfile.TemporaryDirectory() as d:
-        for t in range(threads):
+        for t, size in enumerate(sizes):
             runs = Path(d) / f"t{t}"
             cfgs = [load_config(ROOT / config, [
                 "env.kwargs.backend=vecmpe", f"seed={t * 100 + s}", f"run_id=m{s}", f"runs_dir={runs}",
                 f"algo.compile={'true' if compiled else 'false'}", "train.eval_every=100000000",
                 "train.checkpoint_every=100000000", f"train.total_steps={4 * (warm + steps)}",
-                f"explore.warmup_steps={warmup_steps}", "train.torch_threads=1", *extra]) for s in range(seeds)]
-            pops.append(PopulationSerial(cfgs, [runs / f"m{s}" for s in range(seeds)]))
+                f"explore.warmup_steps={warmup_steps}", "train.torch_threads=1", *extra]) for s in range(size)]
+            pops.append(PopulationSerial(cfgs, [runs / f"m{s}" for s in range(size)]))
         for p in pops:  # one after the other: builds and first replay fills are not timed
             while min(c.env_steps for c in p.counters) < warm:
                 p.step()
@@ -63,8 +98,9 @@ def measure(threads: int, compiled: bool, steps: int, seeds: int, warm: int = 25
         updates = sum(p.pop.updates for p in pops)
         for p in pops:
             p.close()
-    return {"threads": threads, "compiled": compiled, "seeds": seeds, "steps": steps,
-            "member_steps_per_s": threads * seeds * steps / wall, "updates": updates, "wall_s": wall}
+    return {"threads": threads, "compiled": compiled, "seeds": sizes if len(set(sizes)) > 1 else sizes[0],
+            "steps": steps, "member_steps_per_s": sum(sizes) * steps / wall, "updates": updates, "wall_s": wall,
+            "switch_interval_us": round(sys.getswitchinterval() * 1e6, 1)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -75,13 +111,28 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--compile", action="store_true")
     ap.add_argument("--steps", type=int, default=5000, help="timed env steps per member")
-    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--seeds", default="5", help="members per population, or a comma list: one population per size")
     ap.add_argument("--warm", type=int, default=2500, help="untimed env steps per member first")
     ap.add_argument("--warmup-steps", type=int, default=1000, help="explore.warmup_steps (random actions)")
+    ap.add_argument("--release-kernel-gil", action="store_true", help="compiled kernels run without the GIL")
+    ap.add_argument("--switch-us", type=float, default=0.0, help="sys.setswitchinterval in us (0: Python's own)")
     a = ap.parse_args(argv)
-    if a.threads < 1 or a.steps < 1 or a.seeds < 1 or a.warm < 0:
-        ap.error("--threads, --steps and --seeds must be >= 1 and --warm >= 0")
-    print(json.dumps(measure(a.threads, a.compile, a.steps, a.seeds, a.warm, warmup_steps=a.warmup_steps)))
+    try:
+        sizes = [int(x) for x in a.seeds.split(",")]
+    except ValueError:
+        ap.error(f"--seeds {a.seeds!r}: an integer or a comma list of integers")
+    if a.threads < 1 or a.steps < 1 or min(sizes) < 1 or a.warm < 0 or a.switch_us < 0:
+        ap.error("--threads, --steps and --seeds must be >= 1, --warm and --switch-us >= 0")
+    if a.release_kernel_gil and not a.compile:
+        ap.error("--release-kernel-gil changes compiled kernels only: add --compile")
+    threads, seeds = (a.threads, sizes[0]) if len(sizes) == 1 else (len(sizes), sizes)
+    if a.release_kernel_gil:
+        release_kernel_gil()
+    if a.switch_us:
+        sys.setswitchinterval(a.switch_us * 1e-6)
+    out = measure(threads, a.compile, a.steps, seeds, a.warm, warmup_steps=a.warmup_steps)
+    out["kernels_release_gil"] = a.release_kernel_gil
+    print(json.dumps(out))
     return 0
 
 

@@ -67,3 +67,31 @@ def test_the_quick_run_reports_per_core_and_gil_sections(monkeypatch, tmp_path: 
     out = bp.run(quick=True)
     assert out["population_vs_separate"]["per_core"]["eager"] == round(1500 / (1000 / out["cores"]), 2)
     assert out["gil_ceiling"] == {"steps": 1000}
+
+
+def test_the_gil_ceiling_section_measures_released_kernels_against_the_held_population(monkeypatch) -> None:
+    """gil_ceiling()'s commands and arithmetic, with each bench.gil_ceiling process answered by a stub (the
+    process itself is measured by tests/test_kernel_gil.py and the bounded run above)."""
+    import json
+    import subprocess
+
+    import bench.bench_population as bp
+
+    calls: list[list[str]] = []
+    rates = {("eager", "1"): 100.0, ("eager", "2"): 130.0, ("held", "1"): 200.0, ("held", "2"): 240.0,
+             ("free", "1"): 210.0, ("free", "2"): 330.0, ("free", "split"): 220.0}
+
+    def fake_run(cmd, **kwargs):
+        calls.append(cmd)
+        mode = "free" if "--release-kernel-gil" in cmd else "held" if "--compile" in cmd else "eager"
+        key = "split" if "," in cmd[cmd.index("--seeds") + 1] else cmd[cmd.index("--threads") + 1]
+        out = json.dumps({"member_steps_per_s": rates[(mode, key)]})
+        return subprocess.CompletedProcess(cmd, 0, stdout=out + "\n", stderr="")
+
+    monkeypatch.setattr(bp.subprocess, "run", fake_run)
+    out = bp.gil_ceiling(10)
+    rel = out["compiled_kernels_release_gil"]
+    assert (rel["two_over_one"], rel["split_over_held_population"], rel["one_thread_over_held"]) == (1.57, 1.1, 1.05)
+    assert out["compiled"]["two_over_one"] == 1.2 and out["eager"]["two_over_one"] == 1.3
+    split = [c for c in calls if "3,2" in c]
+    assert len(split) == 1 and "--switch-us" in split[0] and "--compile" in split[0]
