@@ -122,13 +122,10 @@ def _warm(configs: list[str], tmp: Path, extra: tuple[str, ...]) -> None:
 
 def _eval_seconds(config: str) -> float:
     """One member's evaluation (10 greedy episodes with Q measurement) after a short population run."""
-    from common.config import load_config
-    from services.population_serial import PopulationSerial
+    from bench.population_timing import build
 
     with tempfile.TemporaryDirectory() as d:
-        cfgs = [load_config(ROOT / config, [*COMMON, "train.total_steps=50", "train.eval_episodes=10",
-                                             f"seed={s}"]) for s in range(2)]
-        p = PopulationSerial(cfgs, [Path(d) / "a", Path(d) / "b"])
+        p = build(config, [*COMMON, "train.total_steps=50", "train.eval_episodes=10"], range(2), Path(d))
         t0 = time.perf_counter()
         p.evaluate(0)
         dt = time.perf_counter() - t0
@@ -165,22 +162,16 @@ def population_rate(config: str, sets: list[str], seeds: int, warm: int, steps: 
     """Member env steps/s and population updates/s over `steps` joint steps after `warm` (in this process)."""
     import torch
 
-    from common.config import load_config
-    from services.population_serial import PopulationSerial
+    from bench.population_timing import build, clock, train_steps
 
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as d:
-        cfgs = [load_config(ROOT / config, [*GROWTH_WARM, *sets, f"seed={s}"]) for s in range(seeds)]
-        p = PopulationSerial(cfgs, [Path(d) / f"m{s}" for s in range(seeds)])
-        for _ in range(warm):
-            p.step()
-        u0, t0 = p.pop.updates, time.perf_counter()
-        for _ in range(steps):
-            p.step()
-        dt = time.perf_counter() - t0
-        row = {"agents": p.spec.n_agents, "seeds": seeds, "member_env_steps_per_s": round(seeds * steps / dt, 1),
-               "updates_per_s": round((p.pop.updates - u0) / dt, 1),
-               "member_updates_per_s": round(seeds * (p.pop.updates - u0) / dt, 1)}
+        p = build(config, [*GROWTH_WARM, *sets], range(seeds), Path(d))
+        train_steps(p, warm)
+        t = clock(p, steps=steps)
+        row = {"agents": p.spec.n_agents, "seeds": seeds, "member_env_steps_per_s": round(t.member_steps_per_s, 1),
+               "updates_per_s": round(t.updates_per_s, 1),
+               "member_updates_per_s": round(seeds * t.updates_per_s, 1)}
         p.close()
     return row
 

@@ -62,33 +62,21 @@ def measure(threads: int, compiled: bool, steps: int, seeds: int | list[int], wa
     `seeds` members, or one population per size when `seeds` is a list (then `threads` must match it)."""
     import torch
 
-    from common.config import load_config
-    from services.population_serial import PopulationSerial
+    from bench.population_timing import build, train_steps
 
     sizes = [seeds] * threads if isinstance(seeds, int) else list(seeds)
     if len(sizes) != threads or min(sizes) < 1:
         raise ValueError(f"{threads} threads for population sizes {sizes}")
     torch.set_num_threads(1)
-    pops = []
+    sets = ["env.kwargs.backend=vecmpe", f"algo.compile={'true' if compiled else 'false'}",
+            "train.eval_every=100000000", "train.checkpoint_every=100000000", f"train.total_steps={4 * (warm + steps)}",
+            f"explore.warmup_steps={warmup_steps}", "train.torch_threads=1", *extra]
     with tempfile.TemporaryDirectory() as d:
-        for t, size in enumerate(sizes):
-            runs = Path(d) / f"t{t}"
-            cfgs = [load_config(ROOT / config, [
-                "env.kwargs.backend=vecmpe", f"seed={t * 100 + s}", f"run_id=m{s}", f"runs_dir={runs}",
-                f"algo.compile={'true' if compiled else 'false'}", "train.eval_every=100000000",
-                "train.checkpoint_every=100000000", f"train.total_steps={4 * (warm + steps)}",
-                f"explore.warmup_steps={warmup_steps}", "train.torch_threads=1", *extra]) for s in range(size)]
-            pops.append(PopulationSerial(cfgs, [runs / f"m{s}" for s in range(size)]))
+        pops = [build(config, sets, [t * 100 + s for s in range(size)], Path(d) / f"t{t}")
+                for t, size in enumerate(sizes)]
         for p in pops:  # one after the other: builds and first replay fills are not timed
-            while min(c.env_steps for c in p.counters) < warm:
-                p.step()
-        start = [p.counters[0].env_steps for p in pops]
-
-        def train(p: PopulationSerial, n0: int) -> None:
-            while p.counters[0].env_steps < n0 + steps:
-                p.step()
-
-        workers = [threading.Thread(target=train, args=(p, n0)) for p, n0 in zip(pops, start, strict=True)]
+            train_steps(p, warm)
+        workers = [threading.Thread(target=train_steps, args=(p, steps)) for p in pops]
         t0 = time.perf_counter()
         for w in workers:
             w.start()

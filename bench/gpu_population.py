@@ -28,23 +28,19 @@ SETS = ["env.kwargs.backend=vecmpe", "train.total_steps=100000000", "train.eval_
 
 def train_for(device: str, seconds: float, seeds: int) -> dict:
     """Member env steps/s and population updates/s after the first updates, for `seconds` of training."""
-    from common.config import load_config
-    from services.population_serial import PopulationSerial
+    from bench.population_timing import build, clock
 
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as d:
-        cfgs = [load_config(ROOT / CONFIG, [*SETS, f"algo.device={device}", f"seed={s}"]) for s in range(seeds)]
-        p = PopulationSerial(cfgs, [Path(d) / f"m{s}" for s in range(seeds)])
+        p = build(CONFIG, [*SETS, f"algo.device={device}"], range(seeds), Path(d))
         while p.pop.updates < 50:  # past warm-up and the first updates (and CUDA's lazy init)
             p.step()
-        steps0, updates0, t0 = p.counters[0].env_steps, p.pop.updates, time.perf_counter()
-        while time.perf_counter() - t0 < seconds:
-            p.step()
-        dt = time.perf_counter() - t0
-        steps, updates = p.counters[0].env_steps - steps0, p.pop.updates - updates0
+        t = clock(p, seconds=seconds)
         p.close()
+    dt = t.wall_s
     return {"device": device, "seeds": seeds, "seconds": round(dt, 1),
-            "member_env_steps_per_s": round(seeds * steps / dt, 1), "population_updates_per_s": round(updates / dt, 1)}
+            "member_env_steps_per_s": round(t.member_steps_per_s, 1),
+            "population_updates_per_s": round(t.updates_per_s, 1)}
 
 
 def main(argv: list[str] | None = None) -> int:
