@@ -10,6 +10,8 @@ algo:
   name: maddpg
   twin_critics: false
   dueling: false
+  dueling_form: max
+  dueling_input: others
   policy_delay: 1
   target_noise: 0.0
   target_noise_clip: 0.5
@@ -23,6 +25,8 @@ algo:
   logit_reg: 0.001
   gumbel_tau: 1.0
   actor_uses_is_weights: false
+  compile: false
+  device: cpu
 replay:
   kind: uniform
   capacity: 30000
@@ -35,6 +39,7 @@ replay:
   cluster_fit_sample: 65536
   kmeans_iters: 10
   min_size_to_sample: 2560
+  ecl_allocation: mass
   samples_per_insert: 64.0
   error_buffer: 16000.0
 explore:
@@ -63,6 +68,8 @@ cluster:
   eval_every_s: 30.0
   eval_episodes: 5
   status_every_s: 5.0
+  rrd_max_mb: 256.0
+  rrd_max_files: 8
   allow_remote: false
   tls_ca: ''
   tls_cert: ''
