@@ -255,7 +255,7 @@ def test_null_comparisons_are_rarely_called_a_win() -> None:
 
 
 def test_the_adversary_1m_ablation_reuses_paper_mpe_runs_unchanged(tmp_path: Path) -> None:
-    """ablation-adversary-1m's MATD3 and ECL-MAD3PG rows are paper-mpe's runs at 1M (linked in): every setting but
+    """ablation-adversary-1m's four algorithm rows are paper-mpe's runs at 1M (linked in): every setting but
     the run's own paths must match, and its two variants differ from MATD3 only in their component."""
     suite = load_suite(ROOT / "configs/experiments/ablation-adversary-1m.yaml")
     paper = load_suite(ROOT / "configs/experiments/paper-mpe.yaml")
@@ -264,7 +264,7 @@ def test_the_adversary_1m_ablation_reuses_paper_mpe_runs_unchanged(tmp_path: Pat
     mine = {(r.variant, r.seed): _flat(to_dict(r.load())) for r in suite.runs(tmp_path / "a")}
     theirs = {(r.variant, r.seed): _flat(to_dict(r.load())) for r in paper.runs(tmp_path / "b")
               if r.env == "simple_adversary"}
-    for key in [(a, s) for a in ("matd3", "ecl_mad3pg") for s in suite.seeds]:
+    for key in [(a, s) for a in ("matd3", "ecl_mad3pg", "permad3", "maddpg") for s in suite.seeds]:
         diff = {k for k in mine[key].keys() | theirs[key].keys() if mine[key].get(k) != theirs[key].get(k)}
         assert diff <= paths, f"{key}: {sorted(diff - paths)}"
     base = mine[("matd3", 0)]

@@ -2,7 +2,7 @@
 # - MATD3 = -2.82 [-3.24, -2.45] in reward summed over agents, Welch p < 0.001). MATD3 plus one component at a
 # time, the dueling critic or the cluster-stratified replay (mass reading), each defined exactly as in
 # ablation-mpe.yaml, at paper-mpe's budget, overrides and engine, so the runs of paper-mpe at 1M serve as the
-# MATD3 and ECL-MAD3PG rows unchanged (PerMAD3 and MADDPG join them once finished).
+# MATD3, ECL-MAD3PG, PerMAD3 and MADDPG rows unchanged.
 #   ecl experiment --suite configs/experiments/ablation-adversary-1m.yaml --parallel 2
 #   ecl report runs/experiments/ablation-adversary-1m --crossplay-episodes 0   # -> docs/results/ablation-adversary-1m/
 # Reuse: link (ln -s) the finished runs of paper-mpe into runs/experiments/ablation-adversary-1m/ before the
@@ -11,7 +11,7 @@
 name: ablation-adversary-1m
 budget: 1000000
 envs: [simple_adversary]
-algorithms: [matd3, ecl_mad3pg]
+algorithms: [matd3, ecl_mad3pg, permad3, maddpg]
 variants:
   matd3_dueling:
     algo: matd3
