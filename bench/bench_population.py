@@ -282,6 +282,17 @@ RELEASED_SWITCH_US = 50
 short kernel waits an interval to get it back (measured: 200 us and the default are slower than 50 us)."""
 
 
+def _gil_rate(env: dict, threads: int, seeds: str, steps: int, warm: int, extra: list[str]) -> float:
+    """Member steps/s of one `python -m bench.gil_ceiling` process (its own interpreter: the GIL options and the
+    kernel entry it patches are process-wide)."""
+    cmd = [sys.executable, "-m", "bench.gil_ceiling", "--threads", str(threads), "--steps", str(steps),
+           "--seeds", seeds, "--warm", str(warm), *extra]
+    res = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800)
+    if res.returncode != 0:
+        raise RuntimeError(f"gil_ceiling exited {res.returncode}: {res.stderr[-2000:]}")
+    return float(json.loads(res.stdout.strip().splitlines()[-1])["member_steps_per_s"])
+
+
 def gil_ceiling(steps: int, seeds: int = SEEDS, warm: int = 2500) -> dict:
     """Item 5: two Python threads in one process, each training its own population, against one thread
     (bench/gil_ceiling.py), eager and compiled: how much of the second core a one-process design can reach."""
@@ -292,12 +303,8 @@ def gil_ceiling(steps: int, seeds: int = SEEDS, warm: int = 2500) -> dict:
             mode = "compiled" if compiled else "eager"
             rates = {}
             for threads in (1, 2):
-                cmd = [sys.executable, "-m", "bench.gil_ceiling", "--threads", str(threads), "--steps", str(steps),
-                       "--seeds", str(seeds), "--warm", str(warm), *(["--compile"] if compiled else [])]
-                res = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800)
-                if res.returncode != 0:
-                    raise RuntimeError(f"gil_ceiling exited {res.returncode}: {res.stderr[-2000:]}")
-                rates[threads] = json.loads(res.stdout.strip().splitlines()[-1])["member_steps_per_s"]
+                rates[threads] = _gil_rate(env, threads, str(seeds), steps, warm,
+                                           ["--compile"] if compiled else [])
             out[mode] = {"one_thread": round(rates[1], 1), "two_threads": round(rates[2], 1),
                          "two_over_one": round(rates[2] / rates[1], 2)}
             print(f"   one process, two Python threads ({mode}): {rates[2]:.0f} vs {rates[1]:.0f} member steps/s with "
@@ -306,13 +313,8 @@ def gil_ceiling(steps: int, seeds: int = SEEDS, warm: int = 2500) -> dict:
         split = f"{seeds - seeds // 2},{seeds // 2}"
         for name, threads, sizes in (("one_thread", 1, str(seeds)), ("two_threads", 2, str(seeds)),
                                      ("split_3_2", 1, split)):
-            cmd = [sys.executable, "-m", "bench.gil_ceiling", "--threads", str(threads), "--steps", str(steps),
-                   "--seeds", sizes, "--warm", str(warm), "--compile", "--release-kernel-gil",
-                   "--switch-us", str(RELEASED_SWITCH_US)]
-            res = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800)
-            if res.returncode != 0:
-                raise RuntimeError(f"gil_ceiling exited {res.returncode}: {res.stderr[-2000:]}")
-            rel[name] = round(json.loads(res.stdout.strip().splitlines()[-1])["member_steps_per_s"], 1)
+            rel[name] = round(_gil_rate(env, threads, sizes, steps, warm, [
+                "--compile", "--release-kernel-gil", "--switch-us", str(RELEASED_SWITCH_US)]), 1)
         held = out["compiled"]["one_thread"]
         out["compiled_kernels_release_gil"] = {
             **rel, "switch_interval_us": RELEASED_SWITCH_US,
