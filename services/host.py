@@ -32,7 +32,6 @@ from __future__ import annotations
 import contextlib
 import logging
 import signal
-import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -46,6 +45,7 @@ from common.keys import Keys
 from common.transport import Codec, QueryError, Refusal
 from common.transport.base import Answer, Deferred, Handler, TokenHandler
 from common.transport.counters import ServiceCounters
+from common.transport.stop import StopEvent
 from common.wire import Status, WireError, encode_status
 from common.zenoh_session import QueryError as ZenohQueryError
 from common.zenoh_session import ZenohOpenError, endpoints_from, query_one, reply_error, session_config
@@ -79,7 +79,7 @@ class ServiceHost(ServiceCounters):
         self._token: Any = None
         self.keys = Keys(cfg.run_id)
         self.run_dir = run_dir_of(cfg)
-        self.stop = threading.Event()
+        self.stop = StopEvent()  # set by the SIGTERM/SIGINT handler: it must take no lock (common/transport/stop.py)
         self.started = time.monotonic()
         self._init_counters()
         self.status_provider: Callable[[], dict[str, Any]] = dict

@@ -19,7 +19,9 @@ from bench.soak import check, report, soak
 def test_short_soak_keeps_memory_and_queues_bounded(tmp_path: Path) -> None:
     result = soak(workers=8, duration=30.0, interval=3.0, stall_s=3.0, capacity=2000, tmp=tmp_path)
     print("\n" + report(result))
-    assert not check(result), (check(result), result["logs_of_failed"])
+    for name, tail in result["logs_of_failed"].items():  # whole tails in the captured stdout: the assert cuts them
+        print(f"--- last 4000 characters of {name}'s log ---\n{tail}")
+    assert not check(result), check(result)
     assert result["table_filled"], "the replay table never filled: the RSS plateau was not reached"
     stall = result["stall"]
     assert stall["workers_at_max_unacked"] == 8 and stall["worker_env_steps_in_last_part"] == 0, stall

@@ -12,6 +12,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+from common.transport.stop import StopFlag
+
 Handler = Callable[[str, Any], None]
 """(key the message came on, decoded message)."""
 Answer = Callable[[str, Any], Any]
@@ -44,7 +46,7 @@ class Transport(Protocol):
     """What a domain class may do with the network: publish, subscribe, ask, answer, hold and watch
     liveliness tokens, see who is live, count what it refused, and wait (True: stop)."""
 
-    stop: threading.Event
+    stop: StopFlag
 
     def publisher(self, key: str, codec: Codec, block: bool = True) -> Callable[[Any], None]: ...
     def put(self, key: str, msg: Any, codec: Codec) -> None: ...
