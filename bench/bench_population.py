@@ -22,7 +22,8 @@
 5. **The GIL's ceiling** (bench/gil_ceiling.py): two Python threads in one process, each training its own
    population, against one thread; why a one-process population reaches the second core only through torch's
    intra-op threads. Then the same with inductor's compiled kernels made to run outside the GIL (which they
-   do not in torch 2.13), and one population of 5 split into 3 + 2 members over two threads.
+   do not in torch 2.13) and with inductor's C++ wrapper (each graph one GIL-free call), one population of 5
+   split into 3 + 2 members over two threads, and one population with its updates pipelined on a second thread.
 """
 
 from __future__ import annotations
@@ -282,20 +283,35 @@ RELEASED_SWITCH_US = 50
 short kernel waits an interval to get it back (measured: 200 us and the default are slower than 50 us)."""
 
 
-def _gil_rate(env: dict, threads: int, seeds: str, steps: int, warm: int, extra: list[str]) -> float:
-    """Member steps/s of one `python -m bench.gil_ceiling` process (its own interpreter: the GIL options and the
-    kernel entry it patches are process-wide)."""
+def _gil_run(env: dict, threads: int, seeds: str, steps: int, warm: int, extra: list[str]) -> dict:
+    """The JSON line of one `python -m bench.gil_ceiling` process (its own interpreter: the GIL options, the
+    kernel entry it patches and inductor's wrapper mode are process-wide)."""
     cmd = [sys.executable, "-m", "bench.gil_ceiling", "--threads", str(threads), "--steps", str(steps),
            "--seeds", seeds, "--warm", str(warm), *extra]
     res = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800)
     if res.returncode != 0:
         raise RuntimeError(f"gil_ceiling exited {res.returncode}: {res.stderr[-2000:]}")
-    return float(json.loads(res.stdout.strip().splitlines()[-1])["member_steps_per_s"])
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def _gil_rate(env: dict, threads: int, seeds: str, steps: int, warm: int, extra: list[str]) -> float:
+    """Member steps/s of one `python -m bench.gil_ceiling` process."""
+    return float(_gil_run(env, threads, seeds, steps, warm, extra)["member_steps_per_s"])
+
+
+GIL_FREE_VARIANTS = {
+    "compiled_kernels_release_gil": ["--compile", "--release-kernel-gil", "--switch-us", str(RELEASED_SWITCH_US)],
+    "compiled_cpp_wrapper": ["--compile", "--cpp-wrapper"],
+}
+"""The two ways compiled code can leave the GIL: each inductor kernel released by our patch, or each whole
+graph run by inductor's C++ wrapper, which releases the GIL itself."""
 
 
 def gil_ceiling(steps: int, seeds: int = SEEDS, warm: int = 2500) -> dict:
     """Item 5: two Python threads in one process, each training its own population, against one thread
-    (bench/gil_ceiling.py), eager and compiled: how much of the second core a one-process design can reach."""
+    (bench/gil_ceiling.py), eager and compiled: how much of the second core a one-process design can reach.
+    Then, for each GIL-free variant: the same, one population of 5 split 3 + 2 over two threads, and (C++
+    wrapper) one population of 5 with its updates pipelined on a second thread."""
     out: dict = {}
     with tempfile.TemporaryDirectory() as d:
         env = {**os.environ, "PYTHONUNBUFFERED": "1", "TORCHINDUCTOR_CACHE_DIR": str(Path(d) / "inductor-cache")}
@@ -309,26 +325,41 @@ def gil_ceiling(steps: int, seeds: int = SEEDS, warm: int = 2500) -> dict:
                          "two_over_one": round(rates[2] / rates[1], 2)}
             print(f"   one process, two Python threads ({mode}): {rates[2]:.0f} vs {rates[1]:.0f} member steps/s with "
                   f"one = {rates[2] / rates[1]:.2f}x", flush=True)
-        rel = {}  # compiled, with inductor's kernels releasing the GIL and a 50 us switch interval
-        split = f"{seeds - seeds // 2},{seeds // 2}"
-        for name, threads, sizes in (("one_thread", 1, str(seeds)), ("two_threads", 2, str(seeds)),
-                                     ("split_3_2", 1, split)):
-            rel[name] = round(_gil_rate(env, threads, sizes, steps, warm, [
-                "--compile", "--release-kernel-gil", "--switch-us", str(RELEASED_SWITCH_US)]), 1)
         held = out["compiled"]["one_thread"]
-        out["compiled_kernels_release_gil"] = {
-            **rel, "switch_interval_us": RELEASED_SWITCH_US,
-            "two_over_one": round(rel["two_threads"] / rel["one_thread"], 2),
-            "split_over_held_population": round(rel["split_3_2"] / held, 2),
-            "one_thread_over_held": round(rel["one_thread"] / held, 2)}
-        print(f"   kernels GIL-free, {RELEASED_SWITCH_US} us switch: two threads {rel['two_threads']:.0f} vs one "
-              f"{rel['one_thread']:.0f} member steps/s; one population of 5 split 3+2 over two threads "
-              f"{rel['split_3_2']:.0f} vs {held:.0f} for the population of 5 on one thread", flush=True)
+        split = f"{seeds - seeds // 2},{seeds // 2}"
+        for variant, flags in GIL_FREE_VARIANTS.items():
+            rows = {}
+            for name, threads, sizes in (("one_thread", 1, str(seeds)), ("two_threads", 2, str(seeds)),
+                                         ("split_3_2", 1, split)):
+                rows[name] = round(_gil_rate(env, threads, sizes, steps, warm, flags), 1)
+            out[variant] = {**rows, "two_over_one": round(rows["two_threads"] / rows["one_thread"], 2),
+                            "split_over_held_population": round(rows["split_3_2"] / held, 2),
+                            "one_thread_over_held": round(rows["one_thread"] / held, 2)}
+            if variant == "compiled_cpp_wrapper":
+                serial = _gil_run(env, 1, str(seeds), steps, warm, flags)
+                piped = _gil_run(env, 1, str(seeds), steps, warm, [*flags, "--pipelined"])
+                out[variant]["pipelined"] = {
+                    "serial_member_steps_per_s": round(serial["member_steps_per_s"], 1),
+                    "pipelined_member_steps_per_s": round(piped["member_steps_per_s"], 1),
+                    "serial_updates_per_s": round(serial["updates_per_s"], 1),
+                    "pipelined_updates_per_s": round(piped["updates_per_s"], 1),
+                    "steps_ratio": round(piped["member_steps_per_s"] / serial["member_steps_per_s"], 2),
+                    "updates_ratio": round(piped["updates_per_s"] / serial["updates_per_s"], 2)}
+            print(f"   {variant}: two threads {rows['two_threads']:.0f} vs one {rows['one_thread']:.0f} member "
+                  f"steps/s; one population of {seeds} split {split} over two threads {rows['split_3_2']:.0f} vs "
+                  f"{held:.0f} for the population on one thread", flush=True)
+        pipe = out["compiled_cpp_wrapper"]["pipelined"]
+        print(f"   pipelined (C++ wrapper): {pipe['steps_ratio']:.2f}x the env steps/s and "
+              f"{pipe['updates_ratio']:.2f}x the updates/s of the same population on one thread", flush=True)
+    out["compiled_kernels_release_gil"]["switch_interval_us"] = RELEASED_SWITCH_US
     out["note"] = ("each thread trains its own population of simple_tag ECL-MAD3PG (vecmpe), torch at 1 intra-op "
                    "thread; near 1x means the GIL lets the threads take turns on one core. "
                    "compiled_kernels_release_gil: the same with inductor's CPU kernels run outside the GIL "
-                   "(bench/gil_ceiling.py --release-kernel-gil), and one population of 5 split into 3 + 2 members "
-                   "on two threads, against the compiled population of 5 on one thread")
+                   "(bench/gil_ceiling.py --release-kernel-gil); compiled_cpp_wrapper: with inductor's C++ wrapper, "
+                   "which runs each compiled graph as one GIL-free call; split_3_2: one population of 5 split into "
+                   "3 + 2 members on two threads, against the compiled population of 5 on one thread; pipelined: "
+                   "one population of 5, updates on a second thread (bench/pipelined_population.py), its acting "
+                   "lagging by up to the rate limiter's window, so updates/s is the fair figure")
     return out
 
 

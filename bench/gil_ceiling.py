@@ -19,8 +19,15 @@ GIL-free kernels a thread that released the GIL otherwise waits a whole interval
 `--seeds 3,2` trains one population per listed size, each on its own thread: one population of 5 split over
 two threads, against `--seeds 5 --threads 1`.
 
+`--cpp-wrapper` uses torch's own GIL-free path instead: inductor's C++ wrapper
+(`torch._inductor.config.cpp_wrapper`) runs a whole compiled graph as one C++ call that releases the GIL at
+its entry (`py::gil_scoped_release_simple`, torch/_inductor/codegen/cpp_wrapper_cpu.py, there "to support
+multiple instances inference ... in different threads"). `--pipelined` trains one population with its updates
+on a second thread while the first acts and steps the envs (bench/pipelined_population.py).
+
     python -m bench.gil_ceiling --threads 2 [--compile] [--steps 5000] [--seeds 5]    (prints one JSON line)
     python -m bench.gil_ceiling --compile --release-kernel-gil --switch-us 50 --seeds 3,2
+    python -m bench.gil_ceiling --compile --cpp-wrapper --threads 1 --pipelined
 """
 
 from __future__ import annotations
@@ -57,37 +64,47 @@ def release_kernel_gil() -> None:
 
 def measure(threads: int, compiled: bool, steps: int, seeds: int | list[int], warm: int = 2500,
             config: str = "configs/simple_tag/ecl_mad3pg.yaml", warmup_steps: int = 1000,
-            extra: tuple[str, ...] = ()) -> dict:
+            extra: tuple[str, ...] = (), pipelined: bool = False) -> dict:
     """Total member env steps/s of populations stepped concurrently, one per thread: `threads` populations of
-    `seeds` members, or one population per size when `seeds` is a list (then `threads` must match it)."""
+    `seeds` members, or one population per size when `seeds` is a list (then `threads` must match it).
+    `pipelined`: one population (threads == 1) whose updates run on a learner thread of its own."""
     import torch
 
+    from bench.pipelined_population import PipelinedPopulation
     from bench.population_timing import build, train_steps
 
     sizes = [seeds] * threads if isinstance(seeds, int) else list(seeds)
     if len(sizes) != threads or min(sizes) < 1:
         raise ValueError(f"{threads} threads for population sizes {sizes}")
+    if pipelined and threads != 1:
+        raise ValueError("pipelined: one population (its learner thread is the second thread)")
     torch.set_num_threads(1)
     sets = ["env.kwargs.backend=vecmpe", f"algo.compile={'true' if compiled else 'false'}",
             "train.eval_every=100000000", "train.checkpoint_every=100000000", f"train.total_steps={4 * (warm + steps)}",
             f"explore.warmup_steps={warmup_steps}", "train.torch_threads=1", *extra]
     with tempfile.TemporaryDirectory() as d:
-        pops = [build(config, sets, [t * 100 + s for s in range(size)], Path(d) / f"t{t}")
-                for t, size in enumerate(sizes)]
+        pops = [build(config, sets, [t * 100 + s for s in range(size)], Path(d) / f"t{t}",
+                      cls=PipelinedPopulation if pipelined else None) for t, size in enumerate(sizes)]
         for p in pops:  # one after the other: builds and first replay fills are not timed
             train_steps(p, warm)
+        u0 = sum(p.pop.updates for p in pops)
         workers = [threading.Thread(target=train_steps, args=(p, steps)) for p in pops]
         t0 = time.perf_counter()
+        if pipelined:
+            pops[0].start()
         for w in workers:
             w.start()
         for w in workers:
             w.join()
         wall = time.perf_counter() - t0
-        updates = sum(p.pop.updates for p in pops)
+        if pipelined:
+            pops[0].stop()
+        updates = sum(p.pop.updates for p in pops) - u0
         for p in pops:
             p.close()
     return {"threads": threads, "compiled": compiled, "seeds": sizes if len(set(sizes)) > 1 else sizes[0],
-            "steps": steps, "member_steps_per_s": sum(sizes) * steps / wall, "updates": updates, "wall_s": wall,
+            "steps": steps, "member_steps_per_s": sum(sizes) * steps / wall, "updates": updates,
+            "updates_per_s": updates / wall, "wall_s": wall, "pipelined": pipelined,
             "switch_interval_us": round(sys.getswitchinterval() * 1e6, 1)}
 
 
@@ -104,6 +121,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--warmup-steps", type=int, default=1000, help="explore.warmup_steps (random actions)")
     ap.add_argument("--release-kernel-gil", action="store_true", help="compiled kernels run without the GIL")
     ap.add_argument("--switch-us", type=float, default=0.0, help="sys.setswitchinterval in us (0: Python's own)")
+    ap.add_argument("--cpp-wrapper", action="store_true", help="inductor's C++ wrapper: each graph one GIL-free call")
+    ap.add_argument("--pipelined", action="store_true", help="one population, its updates on a second thread")
     a = ap.parse_args(argv)
     try:
         sizes = [int(x) for x in a.seeds.split(",")]
@@ -111,15 +130,21 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--seeds {a.seeds!r}: an integer or a comma list of integers")
     if a.threads < 1 or a.steps < 1 or min(sizes) < 1 or a.warm < 0 or a.switch_us < 0:
         ap.error("--threads, --steps and --seeds must be >= 1, --warm and --switch-us >= 0")
-    if a.release_kernel_gil and not a.compile:
-        ap.error("--release-kernel-gil changes compiled kernels only: add --compile")
+    if (a.release_kernel_gil or a.cpp_wrapper) and not a.compile:
+        ap.error("--release-kernel-gil and --cpp-wrapper change compiled code only: add --compile")
+    if a.pipelined and (a.threads != 1 or len(sizes) != 1):
+        ap.error("--pipelined trains one population: --threads 1 and one --seeds size")
     threads, seeds = (a.threads, sizes[0]) if len(sizes) == 1 else (len(sizes), sizes)
     if a.release_kernel_gil:
         release_kernel_gil()
+    if a.cpp_wrapper:
+        import torch._inductor.config as inductor_config
+
+        inductor_config.cpp_wrapper = True
     if a.switch_us:
         sys.setswitchinterval(a.switch_us * 1e-6)
-    out = measure(threads, a.compile, a.steps, seeds, a.warm, warmup_steps=a.warmup_steps)
-    out["kernels_release_gil"] = a.release_kernel_gil
+    out = measure(threads, a.compile, a.steps, seeds, a.warm, warmup_steps=a.warmup_steps, pipelined=a.pipelined)
+    out["kernels_release_gil"], out["cpp_wrapper"] = a.release_kernel_gil, a.cpp_wrapper
     print(json.dumps(out))
     return 0
 

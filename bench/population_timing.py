@@ -20,14 +20,15 @@ if TYPE_CHECKING:
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def build(config: str | Path, overrides: Sequence[str], seeds: Sequence[int], runs_dir: Path) -> PopulationSerial:
+def build(config: str | Path, overrides: Sequence[str], seeds: Sequence[int], runs_dir: Path,
+          cls: type[PopulationSerial] | None = None) -> PopulationSerial:
     """A population of `config` + `overrides`, one member per seed (imports torch: call it in the measuring
-    process)."""
+    process); `cls` a PopulationSerial subclass (bench/pipelined_population.py) or the engine's own."""
     from common.config import load_config
     from services.population_serial import PopulationSerial
 
     cfgs = [load_config(ROOT / config, [*overrides, f"seed={s}"]) for s in seeds]
-    return PopulationSerial(cfgs, [Path(runs_dir) / f"m{k}" for k in range(len(cfgs))])
+    return (cls or PopulationSerial)(cfgs, [Path(runs_dir) / f"m{k}" for k in range(len(cfgs))])
 
 
 def train_steps(p: PopulationSerial, steps: int) -> None:

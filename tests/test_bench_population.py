@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from pathlib import Path
 
 import yaml
@@ -44,6 +45,17 @@ def test_gil_ceiling_trains_one_population_per_thread(tmp_path: Path) -> None:
     assert out["updates"] > 0
 
 
+def test_a_pipelined_population_trains_on_its_learner_thread(tmp_path: Path) -> None:
+    """bench/pipelined_population.py: the learner thread updates while the main thread steps, the rate limiter
+    still paces it (updates happen, the join is bounded), and the thread is gone after stop()."""
+    from bench.gil_ceiling import measure
+
+    out = measure(threads=1, compiled=False, steps=300, seeds=2, warm=200, warmup_steps=100, pipelined=True,
+                  extra=("replay.min_size_to_sample=128",))
+    assert out["pipelined"] and out["updates"] > 0 and out["member_steps_per_s"] > 0
+    assert not any(t.name == "population-learner" for t in threading.enumerate())
+
+
 def test_gil_ceiling_refuses_a_zero_thread_count() -> None:
     import pytest
 
@@ -79,13 +91,18 @@ def test_the_gil_ceiling_section_measures_released_kernels_against_the_held_popu
 
     calls: list[list[str]] = []
     rates = {("eager", "1"): 100.0, ("eager", "2"): 130.0, ("held", "1"): 200.0, ("held", "2"): 240.0,
-             ("free", "1"): 210.0, ("free", "2"): 330.0, ("free", "split"): 220.0}
+             ("free", "1"): 210.0, ("free", "2"): 330.0, ("free", "split"): 220.0,
+             ("wrapper", "1"): 200.0, ("wrapper", "2"): 300.0, ("wrapper", "split"): 180.0,
+             ("wrapper", "piped"): 250.0}
 
     def fake_run(cmd, **kwargs):
         calls.append(cmd)
-        mode = "free" if "--release-kernel-gil" in cmd else "held" if "--compile" in cmd else "eager"
-        key = "split" if "," in cmd[cmd.index("--seeds") + 1] else cmd[cmd.index("--threads") + 1]
-        out = json.dumps({"member_steps_per_s": rates[(mode, key)]})
+        mode = ("free" if "--release-kernel-gil" in cmd else "wrapper" if "--cpp-wrapper" in cmd
+                else "held" if "--compile" in cmd else "eager")
+        key = ("piped" if "--pipelined" in cmd else "split" if "," in cmd[cmd.index("--seeds") + 1]
+               else cmd[cmd.index("--threads") + 1])
+        steps = rates[(mode, key)]
+        out = json.dumps({"member_steps_per_s": steps, "updates_per_s": steps / (10 if key == "piped" else 5)})
         return subprocess.CompletedProcess(cmd, 0, stdout=out + "\n", stderr="")
 
     monkeypatch.setattr(bp.subprocess, "run", fake_run)
@@ -94,4 +111,7 @@ def test_the_gil_ceiling_section_measures_released_kernels_against_the_held_popu
     assert (rel["two_over_one"], rel["split_over_held_population"], rel["one_thread_over_held"]) == (1.57, 1.1, 1.05)
     assert out["compiled"]["two_over_one"] == 1.2 and out["eager"]["two_over_one"] == 1.3
     split = [c for c in calls if "3,2" in c]
-    assert len(split) == 1 and "--switch-us" in split[0] and "--compile" in split[0]
+    assert len(split) == 2 and "--switch-us" in split[0] and "--compile" in split[0] and "--cpp-wrapper" in split[1]
+    wrapper = out["compiled_cpp_wrapper"]
+    assert (wrapper["two_over_one"], wrapper["split_over_held_population"]) == (1.5, 0.9)
+    assert wrapper["pipelined"]["steps_ratio"] == 1.25 and wrapper["pipelined"]["updates_ratio"] == 0.62
