@@ -107,6 +107,25 @@ class BoundedRecording:
         if not self.stopped or self.url:
             self.rec.log(entity, *args, **kwargs)
 
+    def close(self, timeout_s: float = 3.0) -> bool:
+        """Flush (waiting at most `timeout_s`) and disconnect, as a service's last act: True when everything was
+        flushed. A live viewer ($ECL_RERUN_URL) that has gone away makes Rerun's flush raise RuntimeError (or wait
+        for its connect timeout); that is logged, never raised, because the file sink's data is on disk either
+        way and a service must still exit 0 on SIGTERM. Rerun's gRPC client then spends up to ~5 s on a last
+        connect attempt inside `disconnect` (measured; tests/test_rerun_close.py)."""
+        flushed = True
+        try:
+            self.rec.flush(timeout_sec=timeout_s)
+        except RuntimeError as exc:
+            flushed = False
+            log.warning("%s: Rerun flush failed at close (%s); the file keeps what was logged", self.first, exc)
+        try:
+            self.rec.disconnect()
+        except RuntimeError as exc:
+            flushed = False
+            log.warning("%s: Rerun disconnect failed at close (%s)", self.first, exc)
+        return flushed
+
     def __getattr__(self, name: str) -> object:
         return getattr(self.rec, name)
 

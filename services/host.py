@@ -77,6 +77,7 @@ class ServiceHost(ServiceCounters):
         self.service, self.instance, self.cfg, self.mode = service, instance, cfg, mode
         self.announce_on_enter = announce
         self._token: Any = None
+        self._previous_handlers: dict[int, Any] = {}
         self.keys = Keys(cfg.run_id)
         self.run_dir = run_dir_of(cfg)
         self.stop = StopEvent()  # set by the SIGTERM/SIGINT handler: it must take no lock (common/transport/stop.py)
@@ -120,14 +121,18 @@ class ServiceHost(ServiceCounters):
 
     def __enter__(self) -> ServiceHost:
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            signal.signal(sig, lambda *_: self.stop.set())
-        self.session = self._open()
-        self._declared.append(self.session.liveliness().declare_subscriber(self.keys.alive_of(), self._on_alive,
-                                                                           history=True))
-        self.declare_queryable(self.keys.status(self.service, self.instance), self._on_status)
-        if self.announce_on_enter:
-            self.announce()
+        self._previous_handlers = {sig: signal.signal(sig, lambda *_: self.stop.set())
+                                   for sig in (signal.SIGTERM, signal.SIGINT)}
+        try:
+            self.session = self._open()
+            self._declared.append(self.session.liveliness().declare_subscriber(
+                self.keys.alive_of(), self._on_alive, history=True))
+            self.declare_queryable(self.keys.status(self.service, self.instance), self._on_status)
+            if self.announce_on_enter:
+                self.announce()
+        except BaseException:  # an open session's callback threads would keep the process from exiting
+            self.__exit__()
+            raise
         log.info("up: run %s, session %s", self.cfg.run_id, self.mode)
         return self
 
@@ -143,6 +148,9 @@ class ServiceHost(ServiceCounters):
 
     def __exit__(self, *exc: object) -> None:
         self.stop.set()
+        for sig, handler in self._previous_handlers.items():  # from here a second SIGTERM ends a shutdown
+            signal.signal(sig, handler)  # that hangs in Zenoh's close instead of being ignored
+        self._previous_handlers = {}
         for item in reversed(self._declared):
             with contextlib.suppress(zenoh.ZError):
                 item.undeclare()

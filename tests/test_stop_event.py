@@ -93,3 +93,25 @@ def test_service_host_stop_is_signal_safe(tmp_path: Path) -> None:
 
     cfg = load_config(ROOT / "configs/simple_tag/ecl_mad3pg.yaml", ["run_id=t", f"runs_dir={tmp_path}"])
     assert isinstance(ServiceHost("rollout", "w0", cfg).stop, StopEvent)
+
+
+def test_service_host_gives_the_signal_handlers_back_at_exit_and_after_a_failed_start(tmp_path: Path) -> None:
+    """After the first SIGTERM set the stop flag, a hang in the session's close must still yield to a second
+    one: __exit__ puts the previous handlers back. A start that fails (here: a refused endpoint) does too."""
+    from common.config import load_config
+    from common.zenoh_session import free_tcp_port
+    from services.host import ServiceHost
+
+    before = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
+    port = free_tcp_port()
+    cfg = load_config(ROOT / "configs/simple_tag/ecl_mad3pg.yaml",
+                      ["run_id=t", f"runs_dir={tmp_path}", f"cluster.router=tcp/127.0.0.1:{port}"])
+    with ServiceHost("router", "0", cfg, mode="router") as host:
+        assert signal.getsignal(signal.SIGTERM) not in before
+        assert host.session is not None
+    assert (signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)) == before
+    bad = load_config(ROOT / "configs/simple_tag/ecl_mad3pg.yaml",
+                      ["run_id=t", f"runs_dir={tmp_path}", "cluster.router=tcp/10.1.2.3:7447"])
+    with pytest.raises(ValueError), ServiceHost("router", "0", bad, mode="router"):
+        pass
+    assert (signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)) == before

@@ -338,6 +338,10 @@ def main(cfg: RunConfig, instance: str = "0") -> int:
             values = {f"buffer/{k}": status[k] for k in ("buffer_size", "inserts_total", "samples_total")}
             log_scalars(rec, tick, values, timeline="tick")
         writer.join(timeout=30)
-        buf.snapshot(force_state=True)  # a clean stop leaves everything on disk, priorities included
-        rec.flush()
+        if writer.is_alive():  # a stalled write: a snapshot beside it could record a chain with a gap
+            log.error("the segment writer did not finish within 30 s; no final snapshot (recovery replays the "
+                      "journal from the last one)")
+        else:
+            buf.snapshot(force_state=True)  # a clean stop leaves everything on disk, priorities included
+        rec.close()
     return 0

@@ -295,8 +295,7 @@ def main(cfg: RunConfig, instance: str = "0") -> int:
         finally:
             ev.refuse_pending("evaluator stopping")
             metrics.close()
-            rec.flush()
-            rec.disconnect()
+            rec.close()
     return 0
 
 

@@ -206,5 +206,5 @@ def main(cfg: RunConfig, instance: str = "0") -> int:
                             for k, v in learner.last_metrics.items() if k.startswith(("losses/", "q/"))},
                             timeline="update")
         learner.save()
-        rec.flush()
+        rec.close()
     return 0

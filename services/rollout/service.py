@@ -288,5 +288,5 @@ def main(cfg: RunConfig, instance: str = "w0") -> int:
             log_scalars(rec, worker.env_steps, teams)
         worker.env.close()
         worker.seq_file.close()
-        rec.flush()
+        rec.close()
     return 0
