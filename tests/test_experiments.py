@@ -234,3 +234,55 @@ def test_run_timeout_ends_the_child_and_a_second_runner_is_locked_out(tmp_path: 
     with open(tmp_path / "runs/t/.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         assert main(["experiment", "--suite", str(suite), "--runs-dir", str(tmp_path / "runs"), "--no-progress"]) == 2
+
+
+def _pids_mentioning(text: str) -> list[int]:
+    """Live processes whose command line contains `text` (this machine's /proc)."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                if text.encode() in (d / "cmdline").read_bytes():
+                    out.append(int(d.name))
+            except OSError:
+                continue
+    return out
+
+
+def test_sigterm_stops_the_suite_and_every_child_it_started(tmp_path: Path) -> None:
+    """SIGTERM to `ecl experiment` while its jobs run: it ends every child by pid, says how to resume, exits 130,
+    and the children are gone. The handler only records the signal (common/experiments/runner.py `_SignalStop`),
+    so it cannot land inside Popen or between a run's segment and its DONE."""
+    import select
+    import signal
+    import time
+
+    runs = tmp_path / "runs"
+    proc = subprocess.Popen([sys.executable, "-m", "services.cli", "experiment", "--suite", str(SMOKE),
+                             "--runs-dir", str(runs), "--parallel", "2", "--no-progress"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    lines: list[str] = []
+    try:
+        deadline = time.monotonic() + 120
+        while sum("[start]" in x for x in lines) < 2 and time.monotonic() < deadline:
+            ready, _, _ = select.select([proc.stdout], [], [], 1.0)
+            if ready:
+                line = proc.stdout.readline()
+                if not line:
+                    break
+                lines.append(line)
+        assert sum("[start]" in x for x in lines) == 2, "".join(lines)
+        assert len(_pids_mentioning(str(runs))) >= 3  # the runner and its two `ecl train` children
+        proc.send_signal(signal.SIGTERM)
+        rest, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+    assert proc.returncode == 130, "".join(lines) + rest
+    assert "[stopped]" in rest and "interrupted (signal 15)" in rest, rest
+    deadline = time.monotonic() + 10
+    while _pids_mentioning(str(runs)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert _pids_mentioning(str(runs)) == []

@@ -45,6 +45,7 @@ from tqdm import tqdm
 from common import checkpoint as ckpt
 from common.experiments.provenance import git_commit
 from common.experiments.suite import RunSpec, Suite
+from common.transport.stop import StopEvent
 
 DONE = "DONE"
 LOG = "experiment.log"
@@ -281,8 +282,18 @@ class Interrupted(Exception):
     """SIGTERM or Ctrl-C arrived; the poll loop unwinds so every running child is ended by its pid."""
 
 
-def _raise_interrupted(signum: int, frame: object) -> None:
-    raise Interrupted(f"signal {signum}")
+class _SignalStop:
+    """SIGTERM/SIGINT handler that only records the signal (common/transport/stop.py): the poll loop raises
+    Interrupted at its next wait. A handler that raised could land anywhere: inside `Popen` (the child started
+    but never tracked, so never ended), between writing a run's segment and its DONE, or in the cleanup itself."""
+
+    def __init__(self) -> None:
+        self.event = StopEvent()
+        self.signum: int | None = None
+
+    def __call__(self, signum: int, frame: object) -> None:
+        self.signum = self.signum or signum
+        self.event.set()
 
 
 @dataclass
@@ -319,16 +330,17 @@ class SuiteRun:
                 _say(_describe(outcome, run.run_dir, a.job.runs[0].run_dir))
                 bar.update(1)
 
-    def _loop(self, todo: deque[Job], bar: tqdm) -> None:
+    def _loop(self, todo: deque[Job], bar: tqdm, stop: _SignalStop) -> None:
         running: dict[int, Active] = {}
         try:
             while todo or running:
-                while todo and len(running) < self.parallel:
+                while todo and len(running) < self.parallel and not stop.event.is_set():
                     job = todo.popleft()
                     a = _start(job, self.suite.budget)
                     running[a.proc.pid] = a
                     _say(f"[start] {job.name} ({job.state}{', population' if job.population else ''})")
-                time.sleep(self.poll_s)
+                if stop.event.wait(self.poll_s):
+                    raise Interrupted(f"signal {stop.signum}")
                 self._poll(running, bar)
                 bar.set_postfix_str(self._postfix(running), refresh=True)
         except KeyboardInterrupt as exc:
@@ -369,11 +381,13 @@ class SuiteRun:
                       disable=not self.progress, file=sys.stderr, dynamic_ncols=True) as bar:
                 if self.outcomes:
                     _say(f"[skip] {len(self.outcomes)} finished run(s) of {total}")
+                stop = _SignalStop()
                 main = threading.current_thread() is threading.main_thread()
-                previous = signal.signal(signal.SIGTERM, _raise_interrupted) if main else None
+                previous = ({sig: signal.signal(sig, stop) for sig in (signal.SIGTERM, signal.SIGINT)}
+                            if main else {})
                 try:
-                    self._loop(todo, bar)
+                    self._loop(todo, bar, stop)  # a second signal during its cleanup is recorded, not raised
                 finally:
-                    if main:
-                        signal.signal(signal.SIGTERM, previous)
+                    for sig, handler in previous.items():
+                        signal.signal(sig, handler)
         return self.outcomes
