@@ -167,7 +167,7 @@ def test_dry_run_lists_states_and_commands(suite_runs: dict, tmp_path: Path,
     assert f"{RUNS[0]}: fresh: " in out and "--run-id" in out and not (tmp_path / "smoke").exists()
 
 
-@pytest.mark.parametrize("name", ["smoke", "paper-mpe", "paper-maccsp", "ablation-mpe"])
+@pytest.mark.parametrize("name", ["smoke", "paper-mpe", "paper-maccsp", "paper-maccsp-100k", "ablation-mpe"])
 def test_shipped_suites_validate(name: str, tmp_path: Path) -> None:
     suite = load_suite(ROOT / f"configs/experiments/{name}.yaml")
     assert suite.name == name and suite.budget > 0
@@ -179,6 +179,18 @@ def test_shipped_suites_validate(name: str, tmp_path: Path) -> None:
     assert {(c.env.name, c.algo.name, c.seed) for c in configs} == {
         (e, v.algo, s) for e in suite.envs for v in suite.all_variants for s in suite.seeds}
     assert len(configs) == len(suite.envs) * len(suite.all_variants) * len(suite.seeds)
+
+
+def test_the_100k_maccsp_suite_is_paper_maccsp_with_a_longer_budget() -> None:
+    """Only the budget and what scales with it differ, so its report reads as paper-maccsp's at 100k."""
+    short, long = (load_suite(ROOT / f"configs/experiments/{n}.yaml") for n in ("paper-maccsp", "paper-maccsp-100k"))
+    assert (long.budget, short.budget) == (100_000, 30_000)
+    assert (long.envs, long.seeds, long.window) == (short.envs, short.seeds, short.window)
+    assert sorted(v.algo for v in long.all_variants) == sorted(v.algo for v in short.all_variants)
+    scaled = ("train.eval_every", "train.checkpoint_every", "replay.capacity")
+    kept = [o for o in short.overrides if not o.startswith(scaled)]
+    assert [o for o in long.overrides if not o.startswith(scaled)] == kept
+    assert "replay.capacity=100000" in long.overrides
 
 
 @pytest.mark.parametrize("patch, message", [
