@@ -231,6 +231,8 @@ def test_report_writes_the_ablation_table_and_a_sentence_per_component(hand_made
     assert "Q RMSE: helps (lower error)" in readme and f"MATD3_PER vs MATD3 (5 vs 5 seeds, 100 env steps): reward " \
         f"summed over agents: {ablation.NO_EFFECT}" in readme
     assert "- **simple_tag**" in readme and "Ablation: MATD3_ECL_RANK vs MATD3" in readme  # in the summary too
+    setup = next(line for line in readme.splitlines() if line.startswith("- envs: "))
+    assert "MATD3_DUELING" in setup and "matd3_dueling" not in setup  # variants by label, as in the tables
     rows = json.loads((out / "results.json").read_text())["sections"]["simple_tag"]["ablation"]["rows"]
     assert list(rows) == ["matd3_dueling", "matd3_per", "matd3_ecl_rank", "matd3_ecl_lambda"]  # suite order
     assert rows["matd3_dueling"]["rmse"]["verdict"] == "hurts" and rows["matd3_ecl_lambda"]["sum"]["p"] is None
