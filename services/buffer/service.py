@@ -339,8 +339,8 @@ def main(cfg: RunConfig, instance: str = "0") -> int:
             log_scalars(rec, tick, values, timeline="tick")
         writer.join(timeout=30)
         if writer.is_alive():  # a stalled write: a snapshot beside it could record a chain with a gap
-            log.error("the segment writer did not finish within 30 s; no final snapshot (recovery replays the "
-                      "journal from the last one)")
+            log.error("the segment writer did not finish within 30 s; no final snapshot (recovery starts from "
+                      "the newest state and replays the segments after it)")
         else:
             buf.snapshot(force_state=True)  # a clean stop leaves everything on disk, priorities included
         rec.close()
