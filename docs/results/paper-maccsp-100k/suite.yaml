@@ -9,8 +9,8 @@
 name: paper-maccsp-100k
 budget: 100000
 envs: [maccsp]
-algorithms: [maddpg, permad3]
-seeds: [4]
+algorithms: [ecl_mad3pg, matd3, maddpg, permad3]
+seeds: [0, 1, 2, 3, 4]
 config: configs/maccsp/{algo}.yaml
 window: 0.5            # report: average reward over episodes in the last 50% of training (steps 50k-100k)
 overrides:
