@@ -68,6 +68,12 @@ class PipelinedPopulation(PopulationSerial):
         return super().learn() if self.thread is None else 0  # the learner thread does it
 
     # --- the learner thread -------------------------------------------------------------------------
+    @torch.no_grad()
+    def _refresh_acting(self) -> None:
+        """The acting copy takes the learner's current actor weights (callers hold `cond`, or no thread runs)."""
+        for dst, src in zip(self.acting_actor.parameters(), self.pop.actor.parameters(), strict=True):
+            dst.copy_(src)
+
     def _insert_pending(self) -> None:
         """What the limiters now admit of the refused chunks, in order (callers hold `cond`)."""
         for k, table in enumerate(self.tables):
@@ -92,9 +98,7 @@ class PipelinedPopulation(PopulationSerial):
                     if self.cfg.replay.kind != "uniform":
                         for t, s, p in zip(self.tables, samples, priorities, strict=True):
                             t.update_priorities(s.slots, s.generations, p)
-                    with torch.no_grad():
-                        for dst, src in zip(self.acting_actor.parameters(), self.pop.actor.parameters(), strict=True):
-                            dst.copy_(src)
+                    self._refresh_acting()
                     self.thread_updates += 1
                     self._insert_pending()
                     self.cond.notify_all()
@@ -106,9 +110,7 @@ class PipelinedPopulation(PopulationSerial):
     def start(self) -> None:
         if self.thread is not None:
             raise RuntimeError("the learner thread is already running")
-        with torch.no_grad():
-            for dst, src in zip(self.acting_actor.parameters(), self.pop.actor.parameters(), strict=True):
-                dst.copy_(src)
+        self._refresh_acting()
         self.stopping = False
         self.thread = threading.Thread(target=self._learner, name="population-learner", daemon=True)
         self.thread.start()
