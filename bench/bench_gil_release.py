@@ -10,12 +10,12 @@ for the whole call the two fractions add up to ~2 (two cores); with it held, or 
 
     python -m bench.run_all bench_gil_release
 
-Measured 2026-12-19 (torch 2.13.0, CPython 3.11, 2 cores) with the same method on the whole fused update (an
-uncommitted prototype, S = 5 simple_tag MATD3: every loss, gradient, clip, Adam and Polyak step in one graph):
+Measured 2026-12-19 (torch 2.13.0, CPython 3.11, 2 cores) with the same method on the whole fused update
+(bench/fused_update.py, S = 5 simple_tag MATD3: every loss, gradient, clip, Adam and Polyak step in one graph):
 as one AOTInductor call it kept 0.45 of its speed and left the Python thread 0.35 (the call holds the GIL);
-through `torch.compile` + C++ wrapper the Python thread kept its full speed but the update only 0.1 (its
-runtime wrapper retakes the GIL for the guards and the input-mutation copies, each time waiting for the switch
-interval). docs/architecture.md ("Population speed") has the reading.
+through `torch.compile` + C++ wrapper the Python thread kept its full speed but the update only 0.05 at the
+default 5 ms switch interval (its runtime wrapper retakes the GIL for the guards and the input-mutation copies,
+each time waiting for the interval) and 0.53 at 100 us. docs/architecture.md ("Population speed") has the reading.
 """
 
 from __future__ import annotations

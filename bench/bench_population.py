@@ -279,6 +279,7 @@ def population_vs_separate(short: int, long: int, rounds: int = 2) -> dict:
 
 
 RELEASED_SWITCH_US = 50
+FUSED_SWITCH_US = 100
 """GIL switch interval for the GIL-free-kernel rows: at Python's 5 ms a thread that released the GIL for a
 short kernel waits an interval to get it back (measured: 200 us and the default are slower than 50 us)."""
 
@@ -302,9 +303,12 @@ def _gil_rate(env: dict, threads: int, seeds: str, steps: int, warm: int, extra:
 GIL_FREE_VARIANTS = {
     "compiled_kernels_release_gil": ["--compile", "--release-kernel-gil", "--switch-us", str(RELEASED_SWITCH_US)],
     "compiled_cpp_wrapper": ["--compile", "--cpp-wrapper"],
+    "fused_update": ["--fused", "--switch-us", str(FUSED_SWITCH_US)],
 }
-"""The two ways compiled code can leave the GIL: each inductor kernel released by our patch, or each whole
-graph run by inductor's C++ wrapper, which releases the GIL itself."""
+"""The ways compiled code can leave the GIL: each inductor kernel released by our patch, each loss graph run by
+inductor's C++ wrapper, which releases the GIL itself, or the whole update (losses, clip, Adam, Polyak) as one
+such call (bench/fused_update.py), with a short switch interval so that a thread back from it waits less."""
+PIPELINED = ("compiled_cpp_wrapper", "fused_update")
 
 
 def gil_ceiling(steps: int, seeds: int = SEEDS, warm: int = 2500) -> dict:
@@ -335,7 +339,7 @@ def gil_ceiling(steps: int, seeds: int = SEEDS, warm: int = 2500) -> dict:
             out[variant] = {**rows, "two_over_one": round(rows["two_threads"] / rows["one_thread"], 2),
                             "split_over_held_population": round(rows["split_3_2"] / held, 2),
                             "one_thread_over_held": round(rows["one_thread"] / held, 2)}
-            if variant == "compiled_cpp_wrapper":
+            if variant in PIPELINED:
                 serial = _gil_run(env, 1, str(seeds), steps, warm, flags)
                 piped = _gil_run(env, 1, str(seeds), steps, warm, [*flags, "--pipelined"])
                 out[variant]["pipelined"] = {
@@ -348,16 +352,19 @@ def gil_ceiling(steps: int, seeds: int = SEEDS, warm: int = 2500) -> dict:
             print(f"   {variant}: two threads {rows['two_threads']:.0f} vs one {rows['one_thread']:.0f} member "
                   f"steps/s; one population of {seeds} split {split} over two threads {rows['split_3_2']:.0f} vs "
                   f"{held:.0f} for the population on one thread", flush=True)
-        pipe = out["compiled_cpp_wrapper"]["pipelined"]
-        print(f"   pipelined (C++ wrapper): {pipe['steps_ratio']:.2f}x the env steps/s and "
-              f"{pipe['updates_ratio']:.2f}x the updates/s of the same population on one thread", flush=True)
+        for variant in PIPELINED:
+            pipe = out[variant]["pipelined"]
+            print(f"   pipelined ({variant}): {pipe['steps_ratio']:.2f}x the env steps/s and "
+                  f"{pipe['updates_ratio']:.2f}x the updates/s of the same population on one thread", flush=True)
     out["compiled_kernels_release_gil"]["switch_interval_us"] = RELEASED_SWITCH_US
+    out["fused_update"]["switch_interval_us"] = FUSED_SWITCH_US
     out["note"] = ("each thread trains its own population of simple_tag ECL-MAD3PG (vecmpe), torch at 1 intra-op "
                    "thread; near 1x means the GIL lets the threads take turns on one core. "
                    "compiled_kernels_release_gil: the same with inductor's CPU kernels run outside the GIL "
                    "(bench/gil_ceiling.py --release-kernel-gil); compiled_cpp_wrapper: with inductor's C++ wrapper, "
-                   "which runs each compiled graph as one GIL-free call; split_3_2: one population of 5 split into "
-                   "3 + 2 members on two threads, against the compiled population of 5 on one thread; pipelined: "
+                   "which runs each compiled graph as one GIL-free call; fused_update: each whole update as one such "
+                   "call (bench/fused_update.py) at a 100 us switch interval; split_3_2: one population of 5 split "
+                   "into 3 + 2 members on two threads, against the compiled population of 5 on one thread; pipelined: "
                    "one population of 5, updates on a second thread (bench/pipelined_population.py), its acting "
                    "lagging by up to the rate limiter's window, so updates/s is the fair figure")
     return out

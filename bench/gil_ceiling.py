@@ -23,11 +23,14 @@ two threads, against `--seeds 5 --threads 1`.
 (`torch._inductor.config.cpp_wrapper`) runs a whole compiled graph as one C++ call that releases the GIL at
 its entry (`py::gil_scoped_release_simple`, torch/_inductor/codegen/cpp_wrapper_cpu.py, there "to support
 multiple instances inference ... in different threads"). `--pipelined` trains one population with its updates
-on a second thread while the first acts and steps the envs (bench/pipelined_population.py).
+on a second thread while the first acts and steps the envs (bench/pipelined_population.py). `--fused` runs
+each whole update (losses, clip, Adam, Polyak) as one such GIL-free call (bench/fused_update.py); with it the
+GIL is given up once per update instead of dozens of times, which pays only with a short `--switch-us`.
 
     python -m bench.gil_ceiling --threads 2 [--compile] [--steps 5000] [--seeds 5]    (prints one JSON line)
     python -m bench.gil_ceiling --compile --release-kernel-gil --switch-us 50 --seeds 3,2
     python -m bench.gil_ceiling --compile --cpp-wrapper --threads 1 --pipelined
+    python -m bench.gil_ceiling --fused --switch-us 100 --seeds 3,2
 """
 
 from __future__ import annotations
@@ -123,6 +126,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--switch-us", type=float, default=0.0, help="sys.setswitchinterval in us (0: Python's own)")
     ap.add_argument("--cpp-wrapper", action="store_true", help="inductor's C++ wrapper: each graph one GIL-free call")
     ap.add_argument("--pipelined", action="store_true", help="one population, its updates on a second thread")
+    ap.add_argument("--fused", action="store_true",
+                    help="each whole update one GIL-free compiled call (bench/fused_update.py); no --compile needed")
     a = ap.parse_args(argv)
     try:
         sizes = [int(x) for x in a.seeds.split(",")]
@@ -141,10 +146,16 @@ def main(argv: list[str] | None = None) -> int:
         import torch._inductor.config as inductor_config
 
         inductor_config.cpp_wrapper = True
+    if a.fused and (a.compile or a.release_kernel_gil or a.cpp_wrapper):
+        ap.error("--fused replaces the whole update: leave out --compile, --release-kernel-gil and --cpp-wrapper")
+    if a.fused:
+        from bench import fused_update
+
+        fused_update.install()
     if a.switch_us:
         sys.setswitchinterval(a.switch_us * 1e-6)
     out = measure(threads, a.compile, a.steps, seeds, a.warm, warmup_steps=a.warmup_steps, pipelined=a.pipelined)
-    out["kernels_release_gil"], out["cpp_wrapper"] = a.release_kernel_gil, a.cpp_wrapper
+    out["kernels_release_gil"], out["cpp_wrapper"], out["fused"] = a.release_kernel_gil, a.cpp_wrapper, a.fused
     print(json.dumps(out))
     return 0
 

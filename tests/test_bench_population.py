@@ -66,6 +66,17 @@ def test_gil_ceiling_refuses_a_zero_thread_count() -> None:
     assert exc.value.code == 2
 
 
+def test_gil_ceiling_refuses_the_fused_update_with_compile_flags() -> None:
+    import pytest
+
+    from bench.gil_ceiling import main
+
+    for flags in (["--fused", "--compile"], ["--fused", "--compile", "--cpp-wrapper"]):
+        with pytest.raises(SystemExit) as exc:
+            main(flags)
+        assert exc.value.code == 2
+
+
 def test_the_quick_run_reports_per_core_and_gil_sections(monkeypatch, tmp_path: Path) -> None:
     """run()'s wiring: the measured sections (stubbed here, each measured by its own tests) land in the output."""
     import bench.bench_population as bp
@@ -93,12 +104,13 @@ def test_the_gil_ceiling_section_measures_released_kernels_against_the_held_popu
     rates = {("eager", "1"): 100.0, ("eager", "2"): 130.0, ("held", "1"): 200.0, ("held", "2"): 240.0,
              ("free", "1"): 210.0, ("free", "2"): 330.0, ("free", "split"): 220.0,
              ("wrapper", "1"): 200.0, ("wrapper", "2"): 300.0, ("wrapper", "split"): 180.0,
-             ("wrapper", "piped"): 250.0}
+             ("wrapper", "piped"): 250.0, ("fused", "1"): 180.0, ("fused", "2"): 300.0, ("fused", "split"): 200.0,
+             ("fused", "piped"): 216.0}
 
     def fake_run(cmd, **kwargs):
         calls.append(cmd)
         mode = ("free" if "--release-kernel-gil" in cmd else "wrapper" if "--cpp-wrapper" in cmd
-                else "held" if "--compile" in cmd else "eager")
+                else "fused" if "--fused" in cmd else "held" if "--compile" in cmd else "eager")
         key = ("piped" if "--pipelined" in cmd else "split" if "," in cmd[cmd.index("--seeds") + 1]
                else cmd[cmd.index("--threads") + 1])
         steps = rates[(mode, key)]
@@ -111,7 +123,12 @@ def test_the_gil_ceiling_section_measures_released_kernels_against_the_held_popu
     assert (rel["two_over_one"], rel["split_over_held_population"], rel["one_thread_over_held"]) == (1.57, 1.1, 1.05)
     assert out["compiled"]["two_over_one"] == 1.2 and out["eager"]["two_over_one"] == 1.3
     split = [c for c in calls if "3,2" in c]
-    assert len(split) == 2 and "--switch-us" in split[0] and "--compile" in split[0] and "--cpp-wrapper" in split[1]
+    assert len(split) == 3 and "--switch-us" in split[0] and "--compile" in split[0] and "--cpp-wrapper" in split[1]
+    assert "--fused" in split[2] and "--compile" not in split[2]
     wrapper = out["compiled_cpp_wrapper"]
     assert (wrapper["two_over_one"], wrapper["split_over_held_population"]) == (1.5, 0.9)
     assert wrapper["pipelined"]["steps_ratio"] == 1.25 and wrapper["pipelined"]["updates_ratio"] == 0.62
+    fused = out["fused_update"]
+    assert (fused["two_over_one"], fused["split_over_held_population"]) == (1.67, 1.0)
+    assert fused["switch_interval_us"] == 100
+    assert fused["pipelined"]["steps_ratio"] == 1.2
