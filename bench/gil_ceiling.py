@@ -137,6 +137,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--threads, --steps and --seeds must be >= 1, --warm and --switch-us >= 0")
     if (a.release_kernel_gil or a.cpp_wrapper) and not a.compile:
         ap.error("--release-kernel-gil and --cpp-wrapper change compiled code only: add --compile")
+    if a.fused and (a.compile or a.release_kernel_gil or a.cpp_wrapper):
+        ap.error("--fused replaces the whole update: leave out --compile, --release-kernel-gil and --cpp-wrapper")
     if a.pipelined and (a.threads != 1 or len(sizes) != 1):
         ap.error("--pipelined trains one population: --threads 1 and one --seeds size")
     threads, seeds = (a.threads, sizes[0]) if len(sizes) == 1 else (len(sizes), sizes)
@@ -146,8 +148,6 @@ def main(argv: list[str] | None = None) -> int:
         import torch._inductor.config as inductor_config
 
         inductor_config.cpp_wrapper = True
-    if a.fused and (a.compile or a.release_kernel_gil or a.cpp_wrapper):
-        ap.error("--fused replaces the whole update: leave out --compile, --release-kernel-gil and --cpp-wrapper")
     if a.fused:
         from bench import fused_update
 

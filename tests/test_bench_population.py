@@ -68,6 +68,7 @@ def test_gil_ceiling_refuses_a_zero_thread_count() -> None:
 
 def test_gil_ceiling_refuses_the_fused_update_with_compile_flags() -> None:
     import pytest
+    import torch._inductor.config as inductor_config
 
     from bench.gil_ceiling import main
 
@@ -75,6 +76,7 @@ def test_gil_ceiling_refuses_the_fused_update_with_compile_flags() -> None:
         with pytest.raises(SystemExit) as exc:
             main(flags)
         assert exc.value.code == 2
+    assert not inductor_config.cpp_wrapper  # refused before any process-wide setting is made
 
 
 def test_the_quick_run_reports_per_core_and_gil_sections(monkeypatch, tmp_path: Path) -> None:
