@@ -24,6 +24,13 @@
    intra-op threads. Then the same with inductor's compiled kernels made to run outside the GIL (which they
    do not in torch 2.13) and with inductor's C++ wrapper (each graph one GIL-free call), one population of 5
    split into 3 + 2 members over two threads, and one population with its updates pipelined on a second thread.
+6. **The best in-process arrangements against separate processes, on one clock** (bench/gil_ceiling.py for
+   both sides): 5 single-seed processes started together (`--seeds 1`, compiled) against the compiled
+   population of 5 on one thread, the fused population split 3 + 2 over two threads and the fused population
+   pipelined with one learner thread per group of 3 + 2 members; simple_tag ECL-MAD3PG, variants interleaved
+   over 3 rounds, medians. Item 1 times whole `ecl train` processes (MATD3); this times the same in-process
+   window (after warm-up and builds) on every side, so the arrangements that exist only in bench/ get a direct
+   ratio to the target's baseline.
 """
 
 from __future__ import annotations
@@ -309,6 +316,9 @@ GIL_FREE_VARIANTS = {
 inductor's C++ wrapper, which releases the GIL itself, or the whole update (losses, clip, Adam, Polyak) as one
 such call (bench/fused_update.py), with a short switch interval so that a thread back from it waits less."""
 PIPELINED = ("compiled_cpp_wrapper", "fused_update")
+SPLIT_LEARNERS = ("fused_update",)
+"""Pipelined with one learner thread per group of members (3 + 2): two GIL-free fused updates at once beside the
+env thread; only the fused update gives up the GIL for a whole update, so only it is tried."""
 
 
 def gil_ceiling(steps: int, seeds: int = SEEDS, warm: int = 2500) -> dict:
@@ -349,6 +359,14 @@ def gil_ceiling(steps: int, seeds: int = SEEDS, warm: int = 2500) -> dict:
                     "pipelined_updates_per_s": round(piped["updates_per_s"], 1),
                     "steps_ratio": round(piped["member_steps_per_s"] / serial["member_steps_per_s"], 2),
                     "updates_ratio": round(piped["updates_per_s"] / serial["updates_per_s"], 2)}
+            if variant in SPLIT_LEARNERS:
+                groups = _gil_run(env, 1, str(seeds), steps, warm, [*flags, "--pipelined", "--learner-groups", split])
+                out[variant]["pipelined"].update({
+                    "split_learners": split,
+                    "split_learners_member_steps_per_s": round(groups["member_steps_per_s"], 1),
+                    "split_learners_updates_per_s": round(groups["updates_per_s"], 1),
+                    "split_learners_steps_ratio": round(groups["member_steps_per_s"] / serial["member_steps_per_s"], 2),
+                    "split_learners_over_held_population": round(groups["member_steps_per_s"] / held, 2)})
             print(f"   {variant}: two threads {rows['two_threads']:.0f} vs one {rows['one_thread']:.0f} member "
                   f"steps/s; one population of {seeds} split {split} over two threads {rows['split_3_2']:.0f} vs "
                   f"{held:.0f} for the population on one thread", flush=True)
@@ -356,6 +374,11 @@ def gil_ceiling(steps: int, seeds: int = SEEDS, warm: int = 2500) -> dict:
             pipe = out[variant]["pipelined"]
             print(f"   pipelined ({variant}): {pipe['steps_ratio']:.2f}x the env steps/s and "
                   f"{pipe['updates_ratio']:.2f}x the updates/s of the same population on one thread", flush=True)
+            if "split_learners" in pipe:
+                print(f"   pipelined, learners split {pipe['split_learners']} ({variant}): "
+                      f"{pipe['split_learners_steps_ratio']:.2f}x the env steps/s of the same population on one "
+                      f"thread, {pipe['split_learners_over_held_population']:.2f}x the compiled population's",
+                      flush=True)
     out["compiled_kernels_release_gil"]["switch_interval_us"] = RELEASED_SWITCH_US
     out["fused_update"]["switch_interval_us"] = FUSED_SWITCH_US
     out["note"] = ("each thread trains its own population of simple_tag ECL-MAD3PG (vecmpe), torch at 1 intra-op "
@@ -366,8 +389,69 @@ def gil_ceiling(steps: int, seeds: int = SEEDS, warm: int = 2500) -> dict:
                    "call (bench/fused_update.py) at a 100 us switch interval; split_3_2: one population of 5 split "
                    "into 3 + 2 members on two threads, against the compiled population of 5 on one thread; pipelined: "
                    "one population of 5, updates on a second thread (bench/pipelined_population.py), its acting "
-                   "lagging by up to the rate limiter's window, so updates/s is the fair figure")
+                   "lagging by up to the rate limiter's window, so updates/s is the fair figure; split_learners: "
+                   "pipelined with one learner thread per group of members (3 + 2), each group's update one fused "
+                   "GIL-free call, one env thread for all 5")
     return out
+
+
+def _gil_separate(env: dict, steps: int, warm: int, seeds: int = SEEDS) -> dict:
+    """`seeds` single-seed `bench.gil_ceiling --seeds 1 --compile` processes started together: their summed
+    member steps/s (each times its own window after its warm-up; they start together and do the same work)."""
+    cmd = [sys.executable, "-m", "bench.gil_ceiling", "--threads", "1", "--steps", str(steps), "--seeds", "1",
+           "--warm", str(warm), "--compile"]
+    procs = [subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for _ in range(seeds)]
+    outs = []
+    try:
+        for proc in procs:
+            out, err = proc.communicate(timeout=1800)
+            if proc.returncode != 0:
+                raise RuntimeError(f"gil_ceiling exited {proc.returncode}: {err[-2000:]}")
+            outs.append(json.loads(out.strip().splitlines()[-1]))
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(10)
+    each = [round(o["member_steps_per_s"], 1) for o in outs]
+    return {"member_steps_per_s": round(sum(each), 1), "each": each}
+
+
+IN_PROCESS_BEST = {
+    "population_compiled": ("5", ["--compile"]),
+    "fused_split_3_2": ("3,2", ["--fused", "--switch-us", str(FUSED_SWITCH_US)]),
+    "fused_pipelined_split_learners_3_2": ("5", ["--fused", "--switch-us", str(FUSED_SWITCH_US), "--pipelined",
+                                                 "--learner-groups", "3,2"]),
+}
+"""Item 6's in-process rows: (seeds argument, flags) of `bench.gil_ceiling`."""
+
+
+def in_process_vs_separate(steps: int, warm: int = 2500, rounds: int = 3) -> dict:
+    """Item 6: member env steps/s of the best one-process arrangements and of 5 single-seed processes, all
+    timed by bench/gil_ceiling.py, interleaved over `rounds`; medians and ratios to the separate processes."""
+    names = ["separate_5_processes_compiled", *IN_PROCESS_BEST]
+    per_round: dict[str, list[float]] = {k: [] for k in names}
+    with tempfile.TemporaryDirectory() as d:
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", "TORCHINDUCTOR_CACHE_DIR": str(Path(d) / "inductor-cache")}
+        _gil_separate(env, max(steps // 5, 200), min(warm, 1500))  # the single-seed shapes into the cache first
+        for _ in range(rounds):
+            per_round["separate_5_processes_compiled"].append(_gil_separate(env, steps, warm)["member_steps_per_s"])
+            for name, (seeds, flags) in IN_PROCESS_BEST.items():
+                threads = len(seeds.split(","))
+                per_round[name].append(round(_gil_rate(env, threads, seeds, steps, warm, flags), 1))
+    rate = {k: float(np.median(v)) for k, v in per_round.items()}
+    base = rate["separate_5_processes_compiled"]
+    for k, v in rate.items():
+        print(f"   {k}: {v:.0f} member env steps/s = {v / base:.2f}x of {SEEDS} single-seed processes "
+              f"(rounds: {', '.join(f'{x:.0f}' for x in per_round[k])})", flush=True)
+    return {"config": "configs/simple_tag/ecl_mad3pg.yaml", "rounds": rounds, "steps": steps, "warm": warm,
+            "member_steps_per_s": {k: round(v, 1) for k, v in rate.items()},
+            "member_steps_per_s_rounds": per_round,
+            "ratio_vs_separate": {k: round(v / base, 2) for k, v in rate.items()}, "target_ratio": 2.0,
+            "note": "every side timed by bench/gil_ceiling.py after its own warm-up and builds, torch at one "
+                    "intra-op thread; separate: 5 single-seed populations (--seeds 1, compiled) in 5 processes "
+                    "started together; medians over interleaved rounds"}
 
 
 def per_core(pvs: dict, cores: int) -> dict:
@@ -385,6 +469,7 @@ def run(quick: bool = False) -> dict:
     out["population_vs_separate"] = population_vs_separate(short, long, 1 if quick else 2)
     out["population_vs_separate"]["per_core"] = per_core(out["population_vs_separate"], os.cpu_count() or 1)
     out["gil_ceiling"] = gil_ceiling(1000 if quick else 5000)
+    out["in_process_vs_separate"] = in_process_vs_separate(1000 if quick else 5000, rounds=1 if quick else 3)
     g = growth(quick)
     g["plot"] = plot_growth(g, ROOT / "bench/results/bench_population.png")
     out["growth"] = g

@@ -26,11 +26,14 @@ multiple instances inference ... in different threads"). `--pipelined` trains on
 on a second thread while the first acts and steps the envs (bench/pipelined_population.py). `--fused` runs
 each whole update (losses, clip, Adam, Polyak) as one such GIL-free call (bench/fused_update.py); with it the
 GIL is given up once per update instead of dozens of times, which pays only with a short `--switch-us`.
+`--pipelined --learner-groups 3,2` keeps one env thread for all members and splits the updates over one learner
+thread per group (3 and 2 members), so that two GIL-free fused updates can run on the two cores at once.
 
     python -m bench.gil_ceiling --threads 2 [--compile] [--steps 5000] [--seeds 5]    (prints one JSON line)
     python -m bench.gil_ceiling --compile --release-kernel-gil --switch-us 50 --seeds 3,2
     python -m bench.gil_ceiling --compile --cpp-wrapper --threads 1 --pipelined
     python -m bench.gil_ceiling --fused --switch-us 100 --seeds 3,2
+    python -m bench.gil_ceiling --fused --switch-us 100 --threads 1 --pipelined --learner-groups 3,2
 """
 
 from __future__ import annotations
@@ -42,6 +45,10 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from bench.pipelined_population import PipelinedPopulation
 
 ROOT = Path(__file__).resolve().parents[1]
 HELD_ENTRY = "kernel({}); Py_RETURN_NONE;"
@@ -67,10 +74,13 @@ def release_kernel_gil() -> None:
 
 def measure(threads: int, compiled: bool, steps: int, seeds: int | list[int], warm: int = 2500,
             config: str = "configs/simple_tag/ecl_mad3pg.yaml", warmup_steps: int = 1000,
-            extra: tuple[str, ...] = (), pipelined: bool = False) -> dict:
+            extra: tuple[str, ...] = (), pipelined: bool = False, learner_groups: list[int] | None = None) -> dict:
     """Total member env steps/s of populations stepped concurrently, one per thread: `threads` populations of
     `seeds` members, or one population per size when `seeds` is a list (then `threads` must match it).
-    `pipelined`: one population (threads == 1) whose updates run on a learner thread of its own."""
+    `pipelined`: one population (threads == 1) whose updates run on a learner thread of its own, or on one
+    thread per group of members with `learner_groups` (sizes summing to `seeds`)."""
+    import functools
+
     import torch
 
     from bench.pipelined_population import PipelinedPopulation
@@ -81,16 +91,21 @@ def measure(threads: int, compiled: bool, steps: int, seeds: int | list[int], wa
         raise ValueError(f"{threads} threads for population sizes {sizes}")
     if pipelined and threads != 1:
         raise ValueError("pipelined: one population (its learner thread is the second thread)")
+    if learner_groups and not pipelined:
+        raise ValueError("learner_groups split a pipelined population's learning: add pipelined")
     torch.set_num_threads(1)
     sets = ["env.kwargs.backend=vecmpe", f"algo.compile={'true' if compiled else 'false'}",
             "train.eval_every=100000000", "train.checkpoint_every=100000000", f"train.total_steps={4 * (warm + steps)}",
             f"explore.warmup_steps={warmup_steps}", "train.torch_threads=1", *extra]
     with tempfile.TemporaryDirectory() as d:
-        pops = [build(config, sets, [t * 100 + s for s in range(size)], Path(d) / f"t{t}",
-                      cls=PipelinedPopulation if pipelined else None) for t, size in enumerate(sizes)]
+        cls = functools.partial(PipelinedPopulation, learner_groups=learner_groups) if pipelined else None
+        pops = [build(config, sets, [t * 100 + s for s in range(size)], Path(d) / f"t{t}", cls=cls)
+                for t, size in enumerate(sizes)]
         for p in pops:  # one after the other: builds and first replay fills are not timed
             train_steps(p, warm)
-        u0 = sum(p.pop.updates for p in pops)
+        if learner_groups and len(learner_groups) > 1:
+            _warm_groups(pops[0])
+        u0 = pops[0].thread_updates if pipelined else sum(p.pop.updates for p in pops)
         workers = [threading.Thread(target=train_steps, args=(p, steps)) for p in pops]
         t0 = time.perf_counter()
         if pipelined:
@@ -102,13 +117,31 @@ def measure(threads: int, compiled: bool, steps: int, seeds: int | list[int], wa
         wall = time.perf_counter() - t0
         if pipelined:
             pops[0].stop()
-        updates = sum(p.pop.updates for p in pops) - u0
+        updates = (pops[0].thread_updates if pipelined else sum(p.pop.updates for p in pops)) - u0
         for p in pops:
             p.close()
     return {"threads": threads, "compiled": compiled, "seeds": sizes if len(set(sizes)) > 1 else sizes[0],
             "steps": steps, "member_steps_per_s": sum(sizes) * steps / wall, "updates": updates,
             "updates_per_s": updates / wall, "wall_s": wall, "pipelined": pipelined,
+            "learner_groups": learner_groups or ([sizes[0]] if pipelined else None),
             "switch_interval_us": round(sys.getswitchinterval() * 1e6, 1)}
+
+
+def _warm_groups(p: PipelinedPopulation, max_rounds: int = 400) -> None:
+    """Run the split learners (untimed) until every group has taken both kinds of update (critic-only and with
+    an actor step), so that their compiled builds for the groups' own shapes are not timed."""
+    from bench.population_timing import train_steps
+
+    p.start()
+    try:
+        for _ in range(max_rounds):
+            train_steps(p, 25)
+            if min(g.updates for g in p.groups) >= 2 * p.cfg.algo.policy_delay:
+                return
+        raise RuntimeError(f"the split learners took {[g.updates for g in p.groups]} updates in "
+                           f"{25 * max_rounds} warm steps")
+    finally:
+        p.stop()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -126,6 +159,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--switch-us", type=float, default=0.0, help="sys.setswitchinterval in us (0: Python's own)")
     ap.add_argument("--cpp-wrapper", action="store_true", help="inductor's C++ wrapper: each graph one GIL-free call")
     ap.add_argument("--pipelined", action="store_true", help="one population, its updates on a second thread")
+    ap.add_argument("--learner-groups", default="",
+                    help="with --pipelined: one learner thread per group of members, e.g. 3,2 (default: one)")
     ap.add_argument("--fused", action="store_true",
                     help="each whole update one GIL-free compiled call (bench/fused_update.py); no --compile needed")
     a = ap.parse_args(argv)
@@ -141,6 +176,14 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--fused replaces the whole update: leave out --compile, --release-kernel-gil and --cpp-wrapper")
     if a.pipelined and (a.threads != 1 or len(sizes) != 1):
         ap.error("--pipelined trains one population: --threads 1 and one --seeds size")
+    groups = None
+    if a.learner_groups:
+        try:
+            groups = [int(x) for x in a.learner_groups.split(",")]
+        except ValueError:
+            ap.error(f"--learner-groups {a.learner_groups!r}: a comma list of integers")
+        if not a.pipelined or min(groups) < 1 or sum(groups) != sizes[0]:
+            ap.error(f"--learner-groups {a.learner_groups}: with --pipelined, positive sizes summing to --seeds")
     threads, seeds = (a.threads, sizes[0]) if len(sizes) == 1 else (len(sizes), sizes)
     if a.release_kernel_gil:
         release_kernel_gil()
@@ -154,7 +197,8 @@ def main(argv: list[str] | None = None) -> int:
         fused_update.install()
     if a.switch_us:
         sys.setswitchinterval(a.switch_us * 1e-6)
-    out = measure(threads, a.compile, a.steps, seeds, a.warm, warmup_steps=a.warmup_steps, pipelined=a.pipelined)
+    out = measure(threads, a.compile, a.steps, seeds, a.warm, warmup_steps=a.warmup_steps, pipelined=a.pipelined,
+                  learner_groups=groups)
     out["kernels_release_gil"], out["cpp_wrapper"], out["fused"] = a.release_kernel_gil, a.cpp_wrapper, a.fused
     print(json.dumps(out))
     return 0
