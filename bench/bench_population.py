@@ -291,11 +291,15 @@ FUSED_SWITCH_US = 100
 short kernel waits an interval to get it back (measured: 200 us and the default are slower than 50 us)."""
 
 
+def _gil_cmd(threads: int, seeds: str, steps: int, warm: int, extra: list[str]) -> list[str]:
+    return [sys.executable, "-m", "bench.gil_ceiling", "--threads", str(threads), "--steps", str(steps),
+            "--seeds", seeds, "--warm", str(warm), *extra]
+
+
 def _gil_run(env: dict, threads: int, seeds: str, steps: int, warm: int, extra: list[str]) -> dict:
     """The JSON line of one `python -m bench.gil_ceiling` process (its own interpreter: the GIL options, the
     kernel entry it patches and inductor's wrapper mode are process-wide)."""
-    cmd = [sys.executable, "-m", "bench.gil_ceiling", "--threads", str(threads), "--steps", str(steps),
-           "--seeds", seeds, "--warm", str(warm), *extra]
+    cmd = _gil_cmd(threads, seeds, steps, warm, extra)
     res = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800)
     if res.returncode != 0:
         raise RuntimeError(f"gil_ceiling exited {res.returncode}: {res.stderr[-2000:]}")
@@ -398,22 +402,25 @@ def gil_ceiling(steps: int, seeds: int = SEEDS, warm: int = 2500) -> dict:
 def _gil_separate(env: dict, steps: int, warm: int, seeds: int = SEEDS) -> dict:
     """`seeds` single-seed `bench.gil_ceiling --seeds 1 --compile` processes started together: their summed
     member steps/s (each times its own window after its warm-up; they start together and do the same work)."""
-    cmd = [sys.executable, "-m", "bench.gil_ceiling", "--threads", "1", "--steps", str(steps), "--seeds", "1",
-           "--warm", str(warm), "--compile"]
-    procs = [subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-             for _ in range(seeds)]
+    cmd = _gil_cmd(1, "1", steps, warm, ["--compile"])
     outs = []
-    try:
-        for proc in procs:
-            out, err = proc.communicate(timeout=1800)
-            if proc.returncode != 0:
-                raise RuntimeError(f"gil_ceiling exited {proc.returncode}: {err[-2000:]}")
-            outs.append(json.loads(out.strip().splitlines()[-1]))
-    finally:
-        for proc in procs:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait(10)
+    with tempfile.TemporaryDirectory() as d:  # stderr to files: a full pipe must not stall a process not yet read
+        errs = [open(Path(d) / f"err{k}", "w+") for k in range(seeds)]  # noqa: SIM115 - closed below
+        procs = [subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=err, text=True)
+                 for err in errs]
+        try:
+            for proc, err in zip(procs, errs, strict=True):
+                out, _ = proc.communicate(timeout=1800)
+                if proc.returncode != 0:
+                    err.seek(0)
+                    raise RuntimeError(f"gil_ceiling exited {proc.returncode}: {err.read()[-2000:]}")
+                outs.append(json.loads(out.strip().splitlines()[-1]))
+        finally:
+            for proc, err in zip(procs, errs, strict=True):
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait(10)
+                err.close()
     each = [round(o["member_steps_per_s"], 1) for o in outs]
     return {"member_steps_per_s": round(sum(each), 1), "each": each}
 

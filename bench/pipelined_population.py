@@ -63,8 +63,7 @@ class PipelinedPopulation(PopulationSerial):
         self.groups: list[LearnerGroup] = []
         self.cond = threading.Condition()
         self.acting_actor = copy.deepcopy(self.pop.actor).requires_grad_(False)
-        self.threads: list[threading.Thread] = []
-        self.thread: threading.Thread | None = None  # the first learner thread; None: not pipelined now
+        self.threads: list[threading.Thread] = []  # the learner threads; empty: not pipelined now
         self.stopping = False
         self.error: BaseException | None = None
 
@@ -76,7 +75,7 @@ class PipelinedPopulation(PopulationSerial):
     # --- the env thread -----------------------------------------------------------------------------
     @torch.no_grad()
     def act(self, obs: np.ndarray, active: np.ndarray) -> np.ndarray:
-        if self.thread is None:
+        if not self.threads:
             return super().act(obs, active)
         s, n = self.size, self.spec.n_agents
         x = torch.from_numpy(np.ascontiguousarray(obs, np.float32)).reshape(s * n, 1, -1)
@@ -86,7 +85,7 @@ class PipelinedPopulation(PopulationSerial):
         return explore_members(logits, self.spec, self.cfg.explore, self.explore_rngs, active, warm)
 
     def flush(self) -> None:
-        if self.thread is None:
+        if not self.threads:
             super().flush()
             return
         with self.cond:
@@ -97,7 +96,7 @@ class PipelinedPopulation(PopulationSerial):
                 self._insert_pending()
 
     def learn(self) -> int:
-        return super().learn() if self.thread is None else 0  # the learner thread does it
+        return 0 if self.threads else super().learn()  # the learner threads do it
 
     # --- the learner threads ------------------------------------------------------------------------
     @torch.no_grad()
@@ -160,29 +159,28 @@ class PipelinedPopulation(PopulationSerial):
 
     def start(self) -> None:
         """Start (or restart, keeping the groups' states and counts) the learner threads."""
-        if self.thread is not None:
+        if self.threads:
             raise RuntimeError("the learner threads are already running")
         if not self.groups:
             self.groups = self._make_groups()
         self._refresh_acting()
         self.stopping, self.error = False, None
-        self.threads = [threading.Thread(target=self._learner, args=(g,), name=f"population-learner-{j}", daemon=True)
-                        for j, g in enumerate(self.groups)]
-        self.thread = self.threads[0]
+        self.threads = [threading.Thread(target=self._learner, args=(g,), name="population-learner", daemon=True)
+                        for g in self.groups]
         for t in self.threads:
             t.start()
 
     def stop(self, timeout: float = 60.0) -> None:
-        if self.thread is None:
+        if not self.threads:
             return
         with self.cond:
             self.stopping = True
             self.cond.notify_all()
         for t in self.threads:
             t.join(timeout)
-        alive = [t.name for t in self.threads if t.is_alive()]
-        self.thread, self.threads = None, []
+        alive = [j for j, t in enumerate(self.threads) if t.is_alive()]
+        self.threads = []
         if self.error is not None:
             raise RuntimeError("a learner thread of the population failed") from self.error
         if alive:
-            raise RuntimeError(f"learner threads {alive} did not stop within {timeout} s")
+            raise RuntimeError(f"learner threads {alive} (groups {self.group_sizes}) did not stop within {timeout} s")

@@ -82,7 +82,7 @@ def test_split_learners_each_update_their_own_members(tmp_path: Path) -> None:
         for g in p.groups:
             for mine, theirs in zip(p.acting_actor.parameters(), g.state.actor.parameters(), strict=True):
                 assert torch.equal(mine.view(outer, seeds, -1)[:, g.lo:g.hi], theirs.view(outer, g.hi - g.lo, -1))
-        assert not any(t.name.startswith("population-learner") for t in threading.enumerate())
+        assert not any(t.name == "population-learner" for t in threading.enumerate())
         for t in p.tables:  # the pacing held: every member's samples stayed inside its limiter's window
             lim = t.rate_limiter
             assert lim.samples > 0 and lim.diff >= lim.min_diff
